@@ -1,0 +1,147 @@
+"""Render settings: one plain dataclass, its defaults (the paper's), YAML loading and validation.
+
+Everything that decides a dataset's bytes lives here, so the resolved config written to the
+manifest is enough to reproduce the dataset and to refuse mixing two different ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from synthgen.errors import SynthgenError
+
+# The paper's camera: a 4.1439 mm lens on a 4.968 x 3.726 mm sensor, at 640 x 480 pixels.
+PAPER_FOCAL_MM = 4.1439
+PAPER_SENSOR_MM = (4.968, 3.726)
+
+SHADINGS = ("baked", "lit")
+DEVICES = ("cpu", "gpu", "auto")
+UP_AXES = ("z", "y")
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Settings of one ``synthgen render`` job. ``None`` intrinsics mean "the paper's camera"."""
+
+    mesh: str
+    n: int
+    out: str
+    seed: int = 0
+    altitude: tuple[float, float] = (1.0, 51.0)  # metres above the uppermost surface below the camera
+    tilt: float = 22.5  # degrees, bound of each of the two rotations about the camera's x and y axes
+    yaw: float = 180.0  # degrees, bound of the rotation about the camera's optical axis
+    up_axis: str = "z"
+    width: int = 640
+    height: int = 480
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    samples: int = 1
+    shading: str = "baked"
+    sun_elevation: float | None = None  # degrees; None draws one per sample (lit shading only)
+    sun_azimuth: float | None = None
+    device: str = "auto"
+    shard_size: int = 250
+    max_attempts: int = 1000  # candidate poses per sample before giving up on the mesh
+    precheck: bool = True  # ray-cast candidate poses before rendering (off = the paper's render-and-discard)
+
+    def resolved(self) -> "RenderConfig":
+        """The same settings with the camera's defaults filled in (what the manifest records)."""
+        w, h = self.width, self.height
+        return dataclasses.replace(
+            self,
+            altitude=(float(self.altitude[0]), float(self.altitude[1])),
+            fx=float(self.fx if self.fx is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[0] * w),
+            fy=float(self.fy if self.fy is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[1] * h),
+            cx=float(self.cx if self.cx is not None else (w - 1) / 2.0),
+            cy=float(self.cy if self.cy is not None else (h - 1) / 2.0),
+        )
+
+    def validate(self) -> None:
+        """Raise SynthgenError naming the first bad setting."""
+        if self.n <= 0:
+            raise SynthgenError(f"--n must be a positive number of samples, got {self.n}")
+        lo, hi = self.altitude
+        if not (0 < lo <= hi):
+            raise SynthgenError(f"--altitude MIN MAX must satisfy 0 < MIN <= MAX, got {lo:g} {hi:g}")
+        if not (0 <= self.tilt < 90):
+            raise SynthgenError(f"--tilt must be in [0, 90) degrees, got {self.tilt:g}")
+        if not (0 <= self.yaw <= 180):
+            raise SynthgenError(f"--yaw must be in [0, 180] degrees, got {self.yaw:g}")
+        if self.up_axis not in UP_AXES:
+            raise SynthgenError(f"--up-axis must be one of {', '.join(UP_AXES)}, got {self.up_axis!r}")
+        if self.width <= 0 or self.height <= 0:
+            raise SynthgenError(f"--width and --height must be positive, got {self.width}x{self.height}")
+        for name in ("fx", "fy"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise SynthgenError(f"--{name} must be positive, got {value:g}")
+        if self.samples < 1:
+            raise SynthgenError(f"--samples must be at least 1, got {self.samples}")
+        if self.shading not in SHADINGS:
+            raise SynthgenError(f"--shading must be one of {', '.join(SHADINGS)}, got {self.shading!r}")
+        if self.device not in DEVICES:
+            raise SynthgenError(f"--device must be one of {', '.join(DEVICES)}, got {self.device!r}")
+        if self.shard_size < 1:
+            raise SynthgenError(f"--shard-size must be at least 1, got {self.shard_size}")
+        if self.max_attempts < 1:
+            raise SynthgenError(f"max_attempts must be at least 1, got {self.max_attempts}")
+        if self.sun_elevation is not None and not (0 < self.sun_elevation <= 90):
+            raise SynthgenError(f"sun_elevation must be in (0, 90] degrees, got {self.sun_elevation:g}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["altitude"] = list(self.altitude)
+        return d
+
+    def dataset_settings(self) -> dict[str, Any]:
+        """The settings that decide the dataset's content (not where it goes or what renders it)."""
+        d = self.resolved().to_dict()
+        for key in ("out", "device", "mesh"):
+            d.pop(key)
+        return d
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(RenderConfig)}
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a ``--config`` file: a mapping whose keys are RenderConfig fields (dashes allowed)."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except FileNotFoundError:
+        raise SynthgenError(f"config file {path} does not exist") from None
+    except yaml.YAMLError as exc:
+        raise SynthgenError(f"config file {path} is not valid YAML: {exc}".splitlines()[0]) from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise SynthgenError(f"config file {path} must hold a mapping of settings, not {type(data).__name__}")
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        name = str(key).replace("-", "_")
+        if name not in FIELDS:
+            raise SynthgenError(f"config file {path}: unknown setting {key!r}")
+        out[name] = tuple(value) if name == "altitude" and isinstance(value, list) else value
+    return out
+
+
+def make_config(settings: dict[str, Any]) -> RenderConfig:
+    """Build and validate a RenderConfig from merged settings; missing required ones are an error."""
+    missing = [name for name in ("mesh", "n", "out") if settings.get(name) is None]
+    if missing:
+        raise SynthgenError("missing required setting(s): " + ", ".join("--" + m for m in missing))
+    try:
+        config = RenderConfig(**{k: v for k, v in settings.items() if v is not None})
+    except TypeError as exc:
+        raise SynthgenError(f"bad settings: {exc}") from None
+    if len(config.altitude) != 2:
+        raise SynthgenError(f"--altitude takes MIN MAX, got {list(config.altitude)}")
+    config.validate()
+    return config

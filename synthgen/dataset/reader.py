@@ -1,0 +1,137 @@
+"""Reading a synthgen dataset back: manifest, shards, decoded samples.
+
+Used by ``synthgen verify``, the trainer and the tests; it knows only the on-disk contract
+(docs in the README), never how the data was rendered.
+"""
+
+from __future__ import annotations
+
+import json
+import tarfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from synthgen.dataset.codec import decode_depth_exr, decode_png
+from synthgen.errors import SynthgenError
+
+FORMAT = "synthgen-dataset"
+FORMAT_VERSION = 1
+MEMBER_SUFFIXES = ("rgb.png", "depth.exr", "json")
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One decoded sample: RGB, planar depth in metres, and its metadata (the ``<key>.json``)."""
+
+    key: str
+    rgb: np.ndarray  # HxWx3 uint8, sRGB
+    depth: np.ndarray  # HxW float32, metres along the optical axis
+    meta: dict[str, Any]
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.asarray(self.meta["K"], dtype=np.float64)
+
+    @property
+    def T_world_from_cam(self) -> np.ndarray:
+        return np.asarray(self.meta["T_world_from_cam"], dtype=np.float64)
+
+
+def read_manifest(root: str | Path) -> dict[str, Any]:
+    path = Path(root) / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SynthgenError(f"{root} is not a synthgen dataset (no manifest.json)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SynthgenError(f"{path} is not valid JSON: {exc}") from None
+    if manifest.get("format") != FORMAT:
+        raise SynthgenError(f"{path}: format is {manifest.get('format')!r}, expected {FORMAT!r}")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise SynthgenError(
+            f"{path}: format_version {manifest.get('format_version')!r} is not supported (expected {FORMAT_VERSION})"
+        )
+    return manifest
+
+
+def iter_shard_members(path: str | Path) -> Iterator[tuple[str, dict[str, bytes]]]:
+    """Yield (key, {suffix: bytes}) for each sample in one WebDataset tar shard, in file order."""
+    try:
+        with tarfile.open(path, "r") as tar:
+            current: str | None = None
+            group: dict[str, bytes] = {}
+            for info in tar:
+                if not info.isfile():
+                    continue
+                key, _, suffix = info.name.partition(".")
+                if suffix not in MEMBER_SUFFIXES:
+                    raise SynthgenError(f"{path}: unexpected member {info.name!r}")
+                if key != current:
+                    if current is not None:
+                        yield current, group
+                    current, group = key, {}
+                fobj = tar.extractfile(info)
+                assert fobj is not None
+                group[suffix] = fobj.read()
+            if current is not None:
+                yield current, group
+    except (tarfile.TarError, EOFError, OSError) as exc:
+        raise SynthgenError(f"cannot read shard {path}: {exc}") from None
+
+
+def decode_sample(key: str, members: dict[str, bytes], where: str = "") -> Sample:
+    missing = [s for s in MEMBER_SUFFIXES if s not in members]
+    if missing:
+        raise SynthgenError(f"{where}sample {key} lacks {', '.join(missing)}")
+    try:
+        meta = json.loads(members["json"])
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SynthgenError(f"{where}sample {key}: bad JSON: {exc}") from None
+    return Sample(key=key, rgb=decode_png(members["rgb.png"]), depth=decode_depth_exr(members["depth.exr"]), meta=meta)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A dataset directory, validated against its manifest on open (not its checksums: see ``verify``)."""
+
+    root: Path
+    manifest: dict[str, Any]
+
+    def __len__(self) -> int:
+        return int(self.manifest["num_samples"])
+
+    @property
+    def width(self) -> int:
+        return int(self.manifest["camera"]["width"])
+
+    @property
+    def height(self) -> int:
+        return int(self.manifest["camera"]["height"])
+
+    @property
+    def shard_paths(self) -> list[Path]:
+        return [self.root / s["path"] for s in self.manifest["shards"]]
+
+    def iter_samples(self) -> Iterator[Sample]:
+        """Decode every sample in index order, checking its size against the manifest's camera."""
+        for shard in self.shard_paths:
+            for key, members in iter_shard_members(shard):
+                sample = decode_sample(key, members, where=f"{shard.name}: ")
+                if sample.rgb.shape[:2] != (self.height, self.width) or sample.depth.shape != (self.height, self.width):
+                    raise SynthgenError(
+                        f"{shard.name}: sample {key} is {sample.rgb.shape[1]}x{sample.rgb.shape[0]}, "
+                        f"manifest says {self.width}x{self.height}"
+                    )
+                yield sample
+
+
+def open_dataset(root: str | Path) -> Dataset:
+    root = Path(root)
+    manifest = read_manifest(root)
+    for shard in manifest["shards"]:
+        if not (root / shard["path"]).is_file():
+            raise SynthgenError(f"{root}: shard {shard['path']} named in the manifest is missing")
+    return Dataset(root=root, manifest=manifest)

@@ -1,0 +1,1 @@
+"""Rendering: the host-side client (``session``) and the Blender-side worker script (``worker``)."""
