@@ -135,3 +135,16 @@ def open_dataset(root: str | Path) -> Dataset:
         if not (root / shard["path"]).is_file():
             raise SynthgenError(f"{root}: shard {shard['path']} named in the manifest is missing")
     return Dataset(root=root, manifest=manifest)
+
+
+def iter_shard_meta(path: str | Path) -> Iterator[dict[str, Any]]:
+    """Only the ``<key>.json`` members of a shard (cheap: image members are skipped, not decoded)."""
+    try:
+        with tarfile.open(path, "r") as tar:
+            for info in tar:
+                if info.isfile() and info.name.endswith(".json"):
+                    fobj = tar.extractfile(info)
+                    assert fobj is not None
+                    yield json.loads(fobj.read())
+    except (tarfile.TarError, EOFError, OSError, json.JSONDecodeError) as exc:
+        raise SynthgenError(f"cannot read shard {path}: {exc}") from None

@@ -1,0 +1,120 @@
+"""``synthgen`` command line: argument parsing, config merging, and one-line errors."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any, Sequence
+
+from synthgen.errors import SynthgenError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line, like every other synthgen error."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _add_render(sub: Any) -> None:
+    p = sub.add_parser("render", help="render a dataset from a mesh", description=(
+        "Render RGB + planar depth samples from random camera poses over a mesh into WebDataset shards. "
+        "Flags override settings from --config; defaults are the paper's."))
+    p.add_argument("--config", metavar="FILE.yaml", help="YAML file with any of the settings below")
+    p.add_argument("--mesh", metavar="PATH", help="photogrammetry mesh (.obj, .ply)")
+    p.add_argument("--n", type=int, metavar="N", help="number of samples")
+    p.add_argument("--out", metavar="DIR", help="output dataset directory")
+    p.add_argument("--seed", type=int, metavar="S", help="random seed (default 0)")
+    p.add_argument("--altitude", type=float, nargs=2, metavar=("MIN", "MAX"),
+                   help="camera height above the surface below, metres (default 1 51)")
+    p.add_argument("--tilt", type=float, metavar="DEG", help="bound of the x and y rotations from nadir (22.5)")
+    p.add_argument("--yaw", type=float, metavar="DEG", help="bound of the rotation about the optical axis (180)")
+    p.add_argument("--up-axis", choices=["z", "y"], help="the mesh file's up axis (default z)")
+    p.add_argument("--width", type=int, metavar="W", help="image width, pixels (640)")
+    p.add_argument("--height", type=int, metavar="H", help="image height, pixels (480)")
+    for name in ("fx", "fy", "cx", "cy"):
+        p.add_argument(f"--{name}", type=float, metavar="PX",
+                       help=f"intrinsic {name} in pixels, OpenCV convention (default: the paper's camera)")
+    p.add_argument("--samples", type=int, metavar="SPP", help="Cycles samples per pixel (1)")
+    p.add_argument("--shading", choices=["baked", "lit"], help="baked: texture as emission (default); lit: sun")
+    p.add_argument("--sun-elevation", type=float, metavar="DEG", help="lit shading: sun elevation (random)")
+    p.add_argument("--sun-azimuth", type=float, metavar="DEG", help="lit shading: sun azimuth (random)")
+    p.add_argument("--device", choices=["cpu", "gpu", "auto"], help="Cycles device (auto)")
+    p.add_argument("--shard-size", type=int, metavar="K", help="samples per shard (250)")
+    p.add_argument("--max-attempts", type=int, metavar="N", help="candidate poses per sample before giving up (1000)")
+    p.add_argument("--no-precheck", dest="precheck", action="store_const", const=False,
+                   help="skip the ray-cast pose check; render and discard instead (the paper's way, slow)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_render)
+
+
+def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
+    from synthgen.config import FIELDS, load_yaml
+
+    settings = load_yaml(args.config) if args.config else {}
+    for name in FIELDS:
+        value = getattr(args, name, None)
+        if value is not None:
+            settings[name] = tuple(value) if name == "altitude" else value
+    return settings
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from synthgen.config import make_config
+    from synthgen.run import render
+
+    config = make_config(_render_settings(args))
+    summary = render(config, progress=not args.quiet)
+    if not args.quiet:
+        print(report(summary), file=sys.stderr)
+    return 0
+
+
+def report(summary: Any) -> str:
+    """The end-of-job summary: what was written, and how rejection shaped the poses."""
+    s, cfg = summary.stats, summary.manifest["config"]
+    rej = s["rejected"]
+    alt, nadir = s["altitude_m"], s["off_nadir_deg"]
+    lo, hi = cfg["altitude"]
+    per_frame = summary.seconds / summary.rendered_now if summary.rendered_now else float("nan")
+    return "\n".join([
+        f"wrote {summary.num_samples} samples to {summary.out} ({len(summary.manifest['shards'])} shards); "
+        f"rendered {summary.rendered_now} now in {summary.seconds:.1f} s ({per_frame:.3f} s per accepted frame)",
+        f"candidates {s['candidates']}, accepted {100 * s['acceptance_rate']:.1f}% (rejected: "
+        f"{rej['no_surface']} no surface below, {rej['precheck']} saw past the mesh, "
+        f"{rej['render']} rendered background)",
+        f"altitude above ground [m]: mean {alt['mean']:.1f}, p5 {alt['p5']:.1f}, p50 {alt['p50']:.1f}, "
+        f"p95 {alt['p95']:.1f} (sampled uniform in {lo:g}..{hi:g}, mean {(lo + hi) / 2:g})",
+        f"off-nadir angle [deg]: mean {nadir['mean']:.1f}, p95 {nadir['p95']:.1f}, max {nadir['max']:.1f} "
+        f"(x and y tilts uniform in +-{cfg['tilt']:g})",
+    ])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="synthgen", description="Synthetic RGB + metric depth data from photogrammetry meshes.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+    _add_render(sub)
+    try:
+        from synthgen.train.cli import register
+    except ImportError:
+        pass
+    else:
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SynthgenError as exc:
+        print(f"synthgen: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("synthgen: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
