@@ -1,0 +1,114 @@
+"""``synthgen train`` and ``synthgen eval``. torch and transformers are imported inside the commands only,
+so that ``synthgen render`` and friends never pay for (or need) the training extra."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from synthgen.errors import SynthgenError
+from synthgen.train.metrics import METRICS
+
+TABLE_COLUMNS = (("AbsRel", "abs_rel"), ("delta1", "delta1"), ("RMSE", "rmse"))
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``train`` and ``eval`` subcommands to the main CLI's subparsers."""
+    t = subparsers.add_parser("train", help="train the radar-fused depth network on synthgen datasets")
+    t.add_argument("--data", nargs="+", required=True, metavar="DIR", help="training datasets (mixed)")
+    t.add_argument("--val", nargs="+", required=True, metavar="DIR", help="validation datasets (best AbsRel kept)")
+    t.add_argument("--out", required=True, metavar="RUN_DIR", help="new directory for checkpoints and logs")
+    t.add_argument("--encoder", choices=("tiny", "vits", "vitb"), default="vits")
+    t.add_argument("--method", choices=("radar", "metric", "naive"), default="radar")
+    t.add_argument("--weights", metavar="PATH", help="official Depth Anything V2 .pth (or a synthgen checkpoint)")
+    t.add_argument("--epochs", type=int, default=25)
+    t.add_argument("--steps-per-epoch", type=int, default=50_000)
+    t.add_argument("--batch-size", type=int, default=8)
+    t.add_argument("--lr", type=float, default=5e-6, help="for pre-trained weights; new weights get 10x")
+    t.add_argument("--input-size", type=int, default=518, help="training crop (a multiple of 14)")
+    t.add_argument("--min-depth", type=float, default=1e-3)
+    t.add_argument("--max-depth", type=float, default=80.0, help="metric head range and valid-depth bound")
+    t.add_argument("--workers", type=int, default=2, help="data-loading processes")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--device", default="auto", help="auto (GPU when available), cpu, cuda, cuda:1, ...")
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(func=run_train)
+
+    e = subparsers.add_parser("eval", help="evaluate a checkpoint: AbsRel, delta1, RMSE per dataset")
+    e.add_argument("--data", nargs="+", required=True, metavar="DIR")
+    e.add_argument("--checkpoint", required=True, metavar="FILE")
+    e.add_argument("--method", choices=("radar", "metric", "naive"), help="naive: scale a metric checkpoint by radar")
+    e.add_argument("--input-size", type=int, default=518)
+    e.add_argument("--min-depth", type=float, default=1e-3)
+    e.add_argument("--max-depth", type=float, help="valid-depth bound (default: the checkpoint's)")
+    e.add_argument("--batch-size", type=int, default=1)
+    e.add_argument("--workers", type=int, default=0)
+    e.add_argument("--device", default="auto")
+    e.add_argument("--all-metrics", action="store_true", help="also SqRel, RMSE log, log10, SILog, delta2/3")
+    e.set_defaults(func=run_eval)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from synthgen.train.loop import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=list(args.data),
+        val=list(args.val),
+        out=args.out,
+        encoder=args.encoder,
+        method=args.method,
+        weights=args.weights,
+        epochs=args.epochs,
+        steps_per_epoch=args.steps_per_epoch,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        input_size=args.input_size,
+        min_depth=args.min_depth,
+        max_depth=args.max_depth,
+        workers=args.workers,
+        seed=args.seed,
+        device=args.device,
+        progress=not args.no_progress,
+    )
+    result = train(cfg)
+    print(f"best validation AbsRel {result.best_abs_rel:.4f}: {result.best_path}")
+    return 0
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from synthgen.train.checkpoint import load_checkpoint
+    from synthgen.train.data import SampleConfig, open_source
+    from synthgen.train.loop import evaluate, pick_device
+
+    model, _ = load_checkpoint(args.checkpoint)
+    if args.method and args.method != model.spec.method:
+        if model.spec.radar or args.method == "radar":
+            raise SynthgenError(
+                f"a {model.spec.method} checkpoint cannot be evaluated as {args.method} "
+                "(only metric and naive share a network)"
+            )
+        model.spec = dataclasses.replace(model.spec, method=args.method)
+    cfg = SampleConfig(
+        input_size=args.input_size,
+        min_depth=args.min_depth,
+        max_depth=args.max_depth if args.max_depth is not None else model.spec.max_depth,
+    )
+    device = pick_device(args.device)
+    sources = [open_source(d) for d in args.data]
+    results = evaluate(model.to(device), sources, cfg, device, batch_size=args.batch_size, workers=args.workers)
+    print(f"{model.spec.encoder} / {model.spec.method}: {args.checkpoint}")
+    print(format_table(results, all_metrics=args.all_metrics))
+    return 0
+
+
+def format_table(results: dict[str, dict[str, float]], all_metrics: bool = False) -> str:
+    """One row per dataset, like the paper's Table 3 (AbsRel, delta1, RMSE), plus the sample count."""
+    columns = list(TABLE_COLUMNS) + ([(k, k) for k in METRICS if k not in dict(TABLE_COLUMNS).values()] if all_metrics else [])
+    width = max([len("dataset")] + [len(n) for n in results])
+    lines = ["  ".join([f"{'dataset':<{width}}"] + [f"{c:>9}" for c, _ in columns] + [f"{'samples':>8}"])]
+    for name, m in results.items():
+        cells = [f"{'-' if math.isnan(m[k]) else f'{m[k]:.4f}':>9}" for _, k in columns]
+        lines.append("  ".join([f"{name:<{width}}"] + cells + [f"{int(m['samples']):>8}"]))
+    return "\n".join(lines)

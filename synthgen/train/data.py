@@ -1,0 +1,313 @@
+"""Training and evaluation samples: synthgen shards, the paper's published folder layout, and HyperSim.
+
+Every source yields raw (RGB, planar depth, optional real radar) samples by index; ``SampleDataset``
+turns them into network inputs the way Depth Anything V2's metric fine-tuning does (flip, resize to
+multiples of 14, 518 crop), with synthetic radar drawn afresh each time a training sample is read.
+"""
+
+from __future__ import annotations
+
+import bisect
+import tarfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+import torch
+
+from synthgen.dataset.reader import MEMBER_SUFFIXES, decode_sample, open_dataset
+from synthgen.errors import SynthgenError
+from synthgen.train.model import PATCH
+from synthgen.train.radar import synthetic_radar
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+HYPERSIM_HFOV_DEG = 60.0  # every HyperSim camera; gives the 886.81 px focal length at 1024 px width
+
+
+@dataclass(frozen=True)
+class RawSample:
+    rgb: np.ndarray  # H x W x 3 uint8
+    depth: np.ndarray  # H x W float32 planar metres; <= 0 or non-finite where unknown
+    radar: np.ndarray | None  # H x W float32 real radar image, or None: synthesise it
+
+
+class Source(Protocol):
+    name: str
+
+    def __len__(self) -> int: ...
+
+    def load(self, index: int) -> RawSample: ...
+
+
+class ShardSource:
+    """A synthgen dataset directory, random access into its uncompressed tar shards.
+
+    The index (byte offsets of each member) is checked against the manifest on open: sample counts per
+    shard, complete samples, no truncated member. Image sizes are checked as each sample is decoded.
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.dataset = open_dataset(root)
+        self.name = Path(root).resolve().name
+        self._index: list[tuple[Path, str, dict[str, tuple[int, int]]]] = []
+        for entry, path in zip(self.dataset.manifest["shards"], self.dataset.shard_paths):
+            members = _index_shard(path)
+            if len(members) != int(entry["num_samples"]):
+                raise SynthgenError(f"{path}: holds {len(members)} samples, the manifest says {entry['num_samples']}")
+            self._index += [(path, key, m) for key, m in members.items()]
+        if len(self._index) != len(self.dataset):
+            raise SynthgenError(f"{root}: shards hold {len(self._index)} samples, the manifest says {len(self.dataset)}")
+        if not self._index:
+            raise SynthgenError(f"{root}: the dataset has no samples")
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def load(self, index: int) -> RawSample:
+        path, key, members = self._index[index]
+        data = {}
+        with open(path, "rb") as f:
+            for suffix, (offset, size) in members.items():
+                f.seek(offset)
+                data[suffix] = f.read(size)
+        sample = decode_sample(key, data, where=f"{path.name}: ")
+        size = (self.dataset.height, self.dataset.width)
+        if sample.rgb.shape[:2] != size or sample.depth.shape != size:
+            raise SynthgenError(
+                f"{path.name}: sample {key} is {sample.rgb.shape[1]}x{sample.rgb.shape[0]}, "
+                f"manifest says {self.dataset.width}x{self.dataset.height}"
+            )
+        return RawSample(sample.rgb, sample.depth, None)
+
+
+def _index_shard(path: Path) -> dict[str, dict[str, tuple[int, int]]]:
+    """{key: {suffix: (data offset, size)}} of one WebDataset tar, read from its headers only."""
+    file_size = path.stat().st_size
+    members: dict[str, dict[str, tuple[int, int]]] = {}
+    try:
+        with tarfile.open(path, "r:") as tar:
+            for info in tar:
+                if not info.isfile():
+                    continue
+                key, _, suffix = info.name.partition(".")
+                if suffix not in MEMBER_SUFFIXES:
+                    raise SynthgenError(f"{path}: unexpected member {info.name!r}")
+                if info.offset_data + info.size > file_size:
+                    raise SynthgenError(f"{path}: truncated (member {info.name} ends past the end of the file)")
+                members.setdefault(key, {})[suffix] = (info.offset_data, info.size)
+    except (tarfile.TarError, EOFError, OSError) as exc:
+        raise SynthgenError(f"cannot read shard {path}: {exc}") from None
+    for key, m in members.items():
+        missing = [s for s in MEMBER_SUFFIXES if s not in m]
+        if missing:
+            raise SynthgenError(f"{path}: sample {key} lacks {', '.join(missing)}")
+    return members
+
+
+class PaperFolderSource:
+    """The paper's published validation layout: rgb/00000_rgb.jpg, depth/00000_d.npy [, depth_prior/00000_ra.npy].
+
+    Ground truth is sparse (0 where unknown); the radar image, where present, is the real radar.
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.name = self.root.resolve().name
+        self.ids = sorted(p.name[: -len("_rgb.jpg")] for p in (self.root / "rgb").glob("*_rgb.jpg"))
+        if not self.ids:
+            raise SynthgenError(f"{root}: no rgb/*_rgb.jpg images")
+        lacking = [i for i in self.ids if not (self.root / "depth" / f"{i}_d.npy").is_file()]
+        if lacking:
+            raise SynthgenError(f"{root}: {len(lacking)} images lack depth/<id>_d.npy, e.g. {lacking[0]}")
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def load(self, index: int) -> RawSample:
+        i = self.ids[index]
+        bgr = cv2.imread(str(self.root / "rgb" / f"{i}_rgb.jpg"), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise SynthgenError(f"{self.root}: cannot decode rgb/{i}_rgb.jpg")
+        rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+        depth = _load_npy(self.root / "depth" / f"{i}_d.npy", rgb.shape[:2])
+        radar_path = self.root / "depth_prior" / f"{i}_ra.npy"
+        radar = _load_npy(radar_path, rgb.shape[:2]) if radar_path.is_file() else None
+        return RawSample(rgb, depth, radar)
+
+
+def _load_npy(path: Path, size: tuple[int, int]) -> np.ndarray:
+    try:
+        array = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise SynthgenError(f"cannot read {path}: {exc}") from None
+    array = np.squeeze(array).astype(np.float32)
+    if array.shape != size:
+        raise SynthgenError(f"{path} is {array.shape}, its image is {size}")
+    return array
+
+
+class HyperSimSource:
+    """HyperSim's own layout: <scene>/images/scene_<cam>_final_preview/frame.<n>.tonemap.jpg and
+    .../scene_<cam>_geometry_hdf5/frame.<n>.depth_meters.hdf5 (distances along each ray, turned planar)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.name = self.root.resolve().name
+        self.pairs = []
+        for depth_path in sorted(self.root.rglob("*.depth_meters.hdf5")):
+            cam_dir = depth_path.parent.name.replace("_geometry_hdf5", "_final_preview")
+            image = depth_path.parent.parent / cam_dir / depth_path.name.replace(".depth_meters.hdf5", ".tonemap.jpg")
+            if image.is_file():
+                self.pairs.append((image, depth_path))
+        if not self.pairs:
+            raise SynthgenError(f"{root}: no HyperSim frames (*.depth_meters.hdf5 beside a *.tonemap.jpg)")
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def load(self, index: int) -> RawSample:
+        import h5py
+
+        image, depth_path = self.pairs[index]
+        bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise SynthgenError(f"cannot decode {image}")
+        try:
+            with h5py.File(depth_path, "r") as f:
+                distance = np.asarray(f["dataset"], np.float32)
+        except (OSError, KeyError) as exc:
+            raise SynthgenError(f"cannot read {depth_path}: {exc}") from None
+        if distance.shape != bgr.shape[:2]:
+            raise SynthgenError(f"{depth_path} is {distance.shape}, its image is {bgr.shape[:2]}")
+        return RawSample(np.ascontiguousarray(bgr[:, :, ::-1]), ray_distance_to_planar(distance), None)
+
+
+def ray_distance_to_planar(distance: np.ndarray, hfov_deg: float = HYPERSIM_HFOV_DEG) -> np.ndarray:
+    """Depth along the optical axis from the distance along each pixel's ray (pixel centres, centred pinhole)."""
+    height, width = distance.shape
+    focal = 0.5 * width / np.tan(np.radians(hfov_deg) / 2)
+    x = np.arange(width) - (width - 1) / 2
+    y = np.arange(height) - (height - 1) / 2
+    norm = np.sqrt(x[None, :] ** 2 + y[:, None] ** 2 + focal**2)
+    return (distance * focal / norm).astype(np.float32)
+
+
+def open_source(path: str | Path) -> Source:
+    """Recognise a dataset directory's layout: synthgen manifest, the paper's folders, or HyperSim."""
+    path = Path(path)
+    if not path.is_dir():
+        raise SynthgenError(f"dataset directory {path} does not exist")
+    if (path / "manifest.json").is_file():
+        return ShardSource(path)
+    if (path / "rgb").is_dir() and (path / "depth").is_dir():
+        return PaperFolderSource(path)
+    if next(path.rglob("*.depth_meters.hdf5"), None) is not None:
+        return HyperSimSource(path)
+    raise SynthgenError(
+        f"{path} is no dataset this trainer reads: expected a synthgen manifest.json, "
+        "rgb/ + depth/ folders (the paper's layout), or HyperSim's *.depth_meters.hdf5"
+    )
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    input_size: int = 518  # the shorter side the network sees, and the training crop
+    min_depth: float = 1e-3  # valid ground truth lies in [min_depth, max_depth]
+    max_depth: float = 80.0
+
+    def __post_init__(self) -> None:
+        if self.input_size <= 0 or self.input_size % PATCH:
+            raise SynthgenError(f"input size must be a positive multiple of {PATCH}, got {self.input_size}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise SynthgenError(f"need 0 < min depth < max depth, got {self.min_depth} and {self.max_depth}")
+
+
+def network_size(height: int, width: int, input_size: int) -> tuple[int, int]:
+    """Both sides multiples of 14, the shorter about input_size, aspect kept (DA-V2's 'lower_bound' resize)."""
+    scale = input_size / min(height, width)
+
+    def fit(side: int) -> int:
+        n = round(side * scale / PATCH) * PATCH
+        return n if n >= input_size else int(np.ceil(side * scale / PATCH)) * PATCH
+
+    return fit(height), fit(width)
+
+
+def _resized(raw: RawSample, size: tuple[int, int]) -> RawSample:
+    """RGB bicubic; depth and radar nearest, which never invents depths between surfaces or returns."""
+
+    def resize(a: np.ndarray, interpolation: int) -> np.ndarray:
+        return cv2.resize(np.ascontiguousarray(a), (size[1], size[0]), interpolation=interpolation)
+
+    radar = None if raw.radar is None else resize(raw.radar, cv2.INTER_NEAREST)
+    return RawSample(resize(raw.rgb, cv2.INTER_CUBIC), resize(raw.depth, cv2.INTER_NEAREST), radar)
+
+
+def _valid(depth: np.ndarray, cfg: SampleConfig) -> np.ndarray:
+    return np.isfinite(depth) & (depth >= cfg.min_depth) & (depth <= cfg.max_depth)
+
+
+def _radar(raw: RawSample, cfg: SampleConfig, rng: np.random.Generator) -> torch.Tensor:
+    """1 x H x W radar image: the real one, or synthesised from this RGB and its valid depth."""
+    radar = raw.radar
+    if radar is None:
+        radar = synthetic_radar(raw.rgb, np.where(_valid(raw.depth, cfg), raw.depth, 0.0).astype(np.float32), rng)
+    return torch.from_numpy(np.ascontiguousarray(radar, np.float32))[None]
+
+
+def _image(rgb: np.ndarray) -> torch.Tensor:
+    image = (rgb.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))
+
+
+def _target(depth: np.ndarray, cfg: SampleConfig) -> dict[str, torch.Tensor]:
+    mask = _valid(depth, cfg)
+    return {"depth": torch.from_numpy(np.where(mask, depth, 0.0).astype(np.float32)), "mask": torch.from_numpy(mask)}
+
+
+def training_item(raw: RawSample, cfg: SampleConfig, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    """Random flip, resize to multiples of 14, random input_size square crop, fresh synthetic radar."""
+    if rng.random() < 0.5:
+        raw = RawSample(raw.rgb[:, ::-1], raw.depth[:, ::-1], None if raw.radar is None else raw.radar[:, ::-1])
+    height, width = network_size(*raw.depth.shape, cfg.input_size)
+    raw = _resized(raw, (height, width))
+    top = int(rng.integers(0, height - cfg.input_size + 1))
+    left = int(rng.integers(0, width - cfg.input_size + 1))
+    crop = (slice(top, top + cfg.input_size), slice(left, left + cfg.input_size))
+    raw = RawSample(
+        np.ascontiguousarray(raw.rgb[crop]),
+        np.ascontiguousarray(raw.depth[crop]),
+        None if raw.radar is None else raw.radar[crop],
+    )
+    return {"image": _image(raw.rgb), "radar": _radar(raw, cfg, rng), **_target(raw.depth, cfg)}
+
+
+def evaluation_item(raw: RawSample, cfg: SampleConfig, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    """Network-size image and radar; depth and mask kept at full resolution, where metrics are computed."""
+    net = _resized(raw, network_size(*raw.depth.shape, cfg.input_size))
+    return {"image": _image(net.rgb), "radar": _radar(net, cfg, rng), **_target(raw.depth, cfg)}
+
+
+class SampleDataset(torch.utils.data.Dataset):
+    """Several sources as one map-style dataset (the paper's mix of sites), for training or evaluation.
+
+    Training draws each item's randomness from torch's generator, which DataLoader seeds per worker, so
+    flips, crops and radar differ every time a sample comes round; evaluation is seeded by the index.
+    """
+
+    def __init__(self, sources: list[Source], cfg: SampleConfig, train: bool, seed: int = 0) -> None:
+        self.sources, self.cfg, self.train, self.seed = sources, cfg, train, seed
+        self.offsets = np.cumsum([0] + [len(s) for s in sources]).tolist()
+
+    def __len__(self) -> int:
+        return self.offsets[-1]
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        which = bisect.bisect_right(self.offsets, index) - 1
+        raw = self.sources[which].load(index - self.offsets[which])
+        if self.train:
+            return training_item(raw, self.cfg, np.random.default_rng(int(torch.randint(2**62, ()).item())))
+        return evaluation_item(raw, self.cfg, np.random.default_rng([self.seed, index]))
