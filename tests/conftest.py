@@ -1,0 +1,95 @@
+"""Shared test fixtures: small meshes written to disk, and an independent depth reference."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO_MESH = REPO / "meshes" / "demo_terrain.obj"
+
+
+def write_textured_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, texture_rgb: np.ndarray) -> Path:
+    """An OBJ + MTL + PNG texture with planar UVs over the x/y extent (as photogrammetry exports have)."""
+    lo, hi = vertices[:, :2].min(0), vertices[:, :2].max(0)
+    uv = (vertices[:, :2] - lo) / (hi - lo)
+    tex = path.with_suffix(".png")
+    cv2.imwrite(str(tex), np.ascontiguousarray(texture_rgb[:, :, ::-1]))
+    mtl = path.with_suffix(".mtl")
+    mtl.write_text(f"newmtl m\nKd 1 1 1\nmap_Kd {tex.name}\n")
+    lines = [f"mtllib {mtl.name}"]
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in uv]
+    lines.append("usemtl m")
+    lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def grid_terrain(size: float, n: int, height_fn=None, hole: tuple[float, float, float] | None = None):
+    """A (n x n)-vertex grid over [-size/2, size/2]^2; ``hole`` = (x, y, half-width) drops faces there."""
+    xs = np.linspace(-size / 2, size / 2, n)
+    X, Y = np.meshgrid(xs, xs)
+    Z = height_fn(X, Y) if height_fn else np.zeros_like(X)
+    vertices = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    faces = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            a = j * n + i
+            quad = [(a, a + 1, a + n + 1), (a, a + n + 1, a + n)]
+            if hole is not None:
+                cx, cy = vertices[[a, a + 1, a + n, a + n + 1], :2].mean(0)
+                if abs(cx - hole[0]) < hole[2] and abs(cy - hole[1]) < hole[2]:
+                    continue
+            faces += quad
+    return vertices, np.array(faces)
+
+
+def noise_texture(size: int = 256, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return cv2.resize(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8), (size, size), interpolation=cv2.INTER_LINEAR)
+
+
+def wavy(X, Y):
+    return 3.0 * np.sin(X / 7.0) + 2.0 * np.cos(Y / 5.0)
+
+
+def reference_depth(mesh_path: Path, K: np.ndarray, T_world_from_cam: np.ndarray, width: int, height: int,
+                    world_from_file: np.ndarray | None = None) -> np.ndarray:
+    """Planar depth through every pixel centre by trimesh's exact float64 caster, from K and the pose only.
+
+    Independent of synthgen: its own mesh load, its own rays. NaN where a ray misses.
+    """
+    tm = trimesh.load(str(mesh_path), force="mesh", process=False)
+    if world_from_file is not None:
+        tm.apply_transform(world_from_file)
+    caster = trimesh.ray.ray_triangle.RayMeshIntersector(tm)
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    d_cam = pix @ np.linalg.inv(K).T  # z = 1: the ray scale is the planar depth
+    d_world = d_cam @ T_world_from_cam[:3, :3].T
+    norm = np.linalg.norm(d_world, axis=1)
+    origin = T_world_from_cam[:3, 3]
+    loc, ray_idx, _ = caster.intersects_location(np.tile(origin, (len(d_world), 1)), d_world / norm[:, None],
+                                                 multiple_hits=False)
+    depth = np.full(len(d_world), np.nan)
+    depth[ray_idx] = np.linalg.norm(loc - origin, axis=1) / norm[ray_idx]
+    return depth.reshape(height, width)
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "synthgen.cli", *args], capture_output=True, text=True,
+                          cwd=cwd or REPO, timeout=600)
+
+
+@pytest.fixture(scope="session")
+def wavy_mesh(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("wavy")
+    v, f = grid_terrain(200.0, 41, wavy)
+    return write_textured_obj(d / "wavy.obj", v, f, noise_texture())
