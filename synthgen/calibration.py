@@ -1,0 +1,181 @@
+"""Camera intrinsics from a calibration file: a Kalibr camchain or an OpenCV / ROS calibration.
+
+Users calibrate their real camera with Kalibr or OpenCV and want the renderer to produce images
+a network can be trained on for *that* camera, without retyping numbers. Only the pinhole part
+is taken: synthgen renders ideal (undistorted) images, so distortion coefficients are ignored
+and real images must be undistorted with the same K before inference.
+
+All numbers follow OpenCV's pixel convention (pixel centres at integer coordinates), as both
+Kalibr and OpenCV do; resizing keeps it: u' = (u + 0.5) * s - 0.5.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from synthgen.errors import SynthgenError
+
+OPENCV_MATRIX_KEYS = ("camera_matrix", "cameraMatrix", "K")
+OPENCV_SIZE_KEYS = (("image_width", "image_height"), ("width", "height"))
+KALIBR_CAMERA = re.compile(r"cam\d+")
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Pinhole intrinsics in pixels at a resolution, and where they came from."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    source: str  # e.g. "kalibr cam0 of calib.yaml"
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def resized(self, width: int | None = None, height: int | None = None) -> "CameraCalibration":
+        """The same camera imaged at another resolution (binning / downscaling), K scaled to match.
+
+        One of width / height alone keeps the aspect ratio; both must scale by the same factor:
+        a change of aspect ratio would need a crop, which a calibration file cannot tell us.
+        """
+        if width is None and height is None:
+            return self
+        s = width / self.width if width is not None else height / self.height  # type: ignore[operator]
+        new_w, new_h = self.width * s, self.height * s
+        whole = abs(new_w - round(new_w)) < 1e-6 and abs(new_h - round(new_h)) < 1e-6
+        if not whole or (height is not None and round(new_h) != height):
+            raise SynthgenError(
+                f"{self.source} is calibrated at {self.width}x{self.height}; {_size(width, height)} is not that "
+                "image scaled by one factor (another aspect ratio would need a crop the file cannot describe); "
+                f"use e.g. {self.width // 2}x{self.height // 2}"
+            )
+        return dataclasses.replace(
+            self,
+            width=round(new_w),
+            height=round(new_h),
+            fx=self.fx * s,
+            fy=self.fy * s,
+            cx=(self.cx + 0.5) * s - 0.5,
+            cy=(self.cy + 0.5) * s - 0.5,
+        )
+
+    def settings(self) -> dict[str, Any]:
+        """The RenderConfig fields this camera sets."""
+        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy, "cx": self.cx,
+                "cy": self.cy}
+
+
+def _size(width: int | None, height: int | None) -> str:
+    return f"{width if width is not None else '?'}x{height if height is not None else '?'}"
+
+
+class _OpenCVLoader(yaml.SafeLoader):
+    """YAML as cv::FileStorage writes it: ``!!opencv-matrix`` nodes read as plain mappings."""
+
+
+_OpenCVLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", yaml.SafeLoader.construct_mapping)
+
+
+def _read_mapping(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise SynthgenError(f"camera file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SynthgenError(f"cannot read camera file {path}: {exc}") from None
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:  # cv::FileStorage starts with "%YAML:1.0", which is not a directive PyYAML accepts
+            data = yaml.load(re.sub(r"\A%YAML:1\.0[^\n]*\n", "", text), Loader=_OpenCVLoader)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        kind = "JSON" if path.suffix.lower() == ".json" else "YAML"
+        raise SynthgenError(f"camera file {path} is not valid {kind}: {str(exc).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise SynthgenError(f"camera file {path} must hold a mapping, not {type(data).__name__}")
+    return data
+
+
+def _numbers(value: Any, count: int, what: str) -> list[float]:
+    """A list of ``count`` finite numbers, from a list, a nested list or an OpenCV matrix mapping."""
+    if isinstance(value, dict) and "data" in value:
+        value = value["data"]
+    flat = np.asarray(value, dtype=object).ravel().tolist() if isinstance(value, list) else None
+    if flat is None or len(flat) != count or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                      for v in flat):
+        raise SynthgenError(f"{what} must be {count} numbers, got {value!r}")
+    if not np.isfinite(flat).all():
+        raise SynthgenError(f"{what} has non-finite values: {value!r}")
+    return [float(v) for v in flat]
+
+
+def _checked(width: Any, height: Any, fx: float, fy: float, cx: float, cy: float, source: str) -> CameraCalibration:
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (width, height)):
+        raise SynthgenError(f"{source}: resolution must be two positive whole numbers, got {width!r} x {height!r}")
+    if not (fx > 0 and fy > 0):
+        raise SynthgenError(f"{source}: focal lengths must be positive, got fx = {fx:g}, fy = {fy:g}")
+    return CameraCalibration(width, height, fx, fy, cx, cy, source)
+
+
+def _from_kalibr(data: dict[str, Any], path: Path, camera: str) -> CameraCalibration:
+    if camera not in data:
+        raise SynthgenError(f"{path} is a Kalibr camchain without camera {camera!r} (has {', '.join(data)})")
+    cam = data[camera]
+    source = f"kalibr {camera} of {path}"
+    if not isinstance(cam, dict):
+        raise SynthgenError(f"{source} must be a mapping")
+    missing = [k for k in ("camera_model", "intrinsics", "resolution") if k not in cam]
+    if missing:
+        raise SynthgenError(f"{source} lacks {', '.join(missing)}")
+    if cam["camera_model"] != "pinhole":
+        raise SynthgenError(
+            f"{source}: camera_model {cam['camera_model']!r} is not supported; only 'pinhole' (Kalibr's "
+            "omni, ds and eucm models cannot be rendered by a pinhole camera)"
+        )
+    fx, fy, cx, cy = _numbers(cam["intrinsics"], 4, f"{source}: intrinsics [fu, fv, pu, pv]")
+    res = cam["resolution"]
+    if not (isinstance(res, list) and len(res) == 2):
+        raise SynthgenError(f"{source}: resolution must be [width, height], got {res!r}")
+    return _checked(res[0], res[1], fx, fy, cx, cy, source)
+
+
+def _from_opencv(data: dict[str, Any], path: Path) -> CameraCalibration:
+    source = f"OpenCV calibration {path}"
+    key = next(k for k in OPENCV_MATRIX_KEYS if k in data)
+    K = np.array(_numbers(data[key], 9, f"{source}: {key}")).reshape(3, 3)
+    if K[0, 1] != 0 or K[1, 0] != 0 or K[2].tolist() != [0.0, 0.0, 1.0]:
+        raise SynthgenError(f"{source}: {key} must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {K.tolist()}")
+    size = next(((data[w], data[h]) for w, h in OPENCV_SIZE_KEYS if w in data and h in data), None)
+    if size is None:
+        raise SynthgenError(f"{source} lacks the image size (image_width and image_height)")
+    return _checked(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], source)
+
+
+def load_camera(path: str | Path, camera: str = "cam0") -> CameraCalibration:
+    """Read pinhole intrinsics from a Kalibr camchain (``camera`` picks the entry) or an OpenCV file.
+
+    OpenCV files: YAML or JSON as cv::FileStorage writes them, or the ROS camera_info YAML; keys
+    ``camera_matrix`` (or ``cameraMatrix`` / ``K``) and ``image_width`` / ``image_height``.
+    """
+    path = Path(path)
+    data = _read_mapping(path)
+    if any(KALIBR_CAMERA.fullmatch(str(k)) for k in data):
+        return _from_kalibr(data, path, camera)
+    if any(k in data for k in OPENCV_MATRIX_KEYS):
+        return _from_opencv(data, path)
+    raise SynthgenError(
+        f"camera file {path} is neither a Kalibr camchain (cam0: camera_model, intrinsics, resolution) nor an "
+        f"OpenCV calibration (camera_matrix, image_width, image_height); it has keys {', '.join(map(str, data))}"
+    )
