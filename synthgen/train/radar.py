@@ -14,6 +14,7 @@ import numpy as np
 NUM_CORNERS = 50
 MAX_POINTS = 5
 RADIUS_PX = 5
+MIN_CORNER_DISTANCE_PX = 2 * RADIUS_PX + 1  # corners this far apart give disks that never overlap
 SNR_MIN_DB = 15.0
 NUM_FRAMES = 3
 
@@ -47,7 +48,9 @@ def sample_corner_points(
     height, width = depth.shape
     valid = np.isfinite(depth) & (depth > 0)
     gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
-    corners = cv2.goodFeaturesToTrack(gray, maxCorners=num_corners, qualityLevel=0.01, minDistance=3)
+    corners = cv2.goodFeaturesToTrack(
+        gray, maxCorners=num_corners, qualityLevel=0.01, minDistance=MIN_CORNER_DISTANCE_PX
+    )
     uv = np.zeros((0, 2), np.int64) if corners is None else np.rint(corners.reshape(-1, 2)).astype(np.int64)
     uv = uv[valid[uv[:, 1], uv[:, 0]]]
     if len(uv) == 0:
