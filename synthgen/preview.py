@@ -1,0 +1,351 @@
+"""One picture to judge a dataset by, before rendering (poses only) and after (samples too).
+
+Rejection sampling biases where cameras end up (low, level cameras survive more often on small
+meshes), and a wrong up-axis or scale shows at a glance on a map but not in a log line. So the
+figure shows: a top-down map of the mesh with every camera position and heading, histograms of
+altitude above ground, tilt and depth, and (for a rendered dataset) a contact sheet of random
+samples: RGB with the synthetic radar disks the trainer would draw, and depth with a metre scale.
+The dry run draws the same map and histograms from ``PoseSearch`` alone, the poses a render
+with the same settings would use.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import cv2
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from synthgen.camera import Intrinsics, pixel_rays
+from synthgen.config import RenderConfig
+from synthgen.dataset.reader import Sample, decode_sample, iter_shard_members, iter_shard_meta, open_dataset
+from synthgen.errors import SynthgenError
+from synthgen.mesh import Mesh, load_mesh
+from synthgen.poses import Pose
+from synthgen.run import PoseSearch, Rejections, intrinsics_of
+from synthgen.train.radar import synthetic_radar
+from synthgen.visibility import RayCaster
+
+DPI = 100
+WIDTH_IN = 16.0  # the PNG is 1600 px wide
+TOP_IN = 4.5  # map + histograms
+ROW_IN = 2.0  # one contact-sheet row
+SAMPLES_PER_ROW = 4  # two panels each: RGB + radar, depth
+MAP_CELLS = 200  # ray-cast heights per side of the terrain map
+DEPTH_GRID = (16, 12)  # dry run: rays per pose for the depth histogram (columns, rows)
+RADAR_RGB = (255, 40, 40)
+
+
+@dataclass(frozen=True)
+class PoseRow:
+    """What the map and histograms need of one camera, from a rendered sample or a sampled pose."""
+
+    T_world_from_cam: np.ndarray
+    altitude_m: float
+    tilt_x_deg: float
+    tilt_y_deg: float
+    off_nadir_deg: float
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any]) -> "PoseRow":
+        return cls(np.asarray(meta["T_world_from_cam"], dtype=np.float64), meta["altitude_m"], meta["tilt_x_deg"],
+                   meta["tilt_y_deg"], meta["off_nadir_deg"])
+
+    @classmethod
+    def from_pose(cls, pose: Pose) -> "PoseRow":
+        return cls(pose.T_world_from_cam, pose.altitude_m, pose.tilt_x_deg, pose.tilt_y_deg, pose.off_nadir_deg)
+
+
+@dataclass(frozen=True)
+class Overview:
+    """Everything above the contact sheet."""
+
+    title: str
+    poses: list[PoseRow]
+    depths_m: np.ndarray  # depth values for the histogram
+    depth_label: str
+    altitude_range: tuple[float, float]
+    tilt: float
+    terrain: tuple[np.ndarray, tuple[float, float, float, float]] | None  # heights (rows = +y up), extent
+    map_note: str = ""
+
+
+def terrain_map(mesh: Mesh, caster: RayCaster, cells: int = MAP_CELLS) -> tuple[np.ndarray, tuple[float, ...]]:
+    """Height of the uppermost surface on a cells x cells grid over the mesh's x/y bounds (NaN = none)."""
+    (x0, y0), (x1, y1) = mesh.bounds[:, :2]
+    xs = np.linspace(x0, x1, cells)
+    ys = np.linspace(y1, y0, cells)  # image rows run from +y down to -y
+    X, Y = np.meshgrid(xs, ys)
+    heights = caster.surface_height(np.column_stack([X.ravel(), Y.ravel()])).reshape(cells, cells)
+    return heights, (float(x0), float(x1), float(y0), float(y1))
+
+
+def heading_xy(T_world_from_cam: np.ndarray) -> np.ndarray:
+    """Where the top of the image points, on the map: the camera's -y axis, projected and normalised."""
+    up = -T_world_from_cam[:2, 1]
+    return up / max(float(np.linalg.norm(up)), 1e-12)
+
+
+def radar_overlay(sample: Sample, rng: np.random.Generator) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
+    """RGB with the trainer's synthetic radar disks painted in, and each disk's (u, v, depth)."""
+    radar = synthetic_radar(sample.rgb, sample.depth, rng)
+    rgb = sample.rgb.copy()
+    rgb[radar > 0] = RADAR_RGB
+    count, labels, _, centroids = cv2.connectedComponentsWithStats((radar > 0).astype(np.uint8))
+    disks = [(float(u), float(v), float(radar[labels == i].max())) for i, (u, v) in enumerate(centroids) if i > 0]
+    return rgb, disks
+
+
+def _box(fig: Figure, ax: Any) -> tuple[int, int, int, int]:
+    """An axes' pixel box in the saved PNG: (left, top, right, bottom), rows counted from the top."""
+    b = ax.get_window_extent()
+    height = fig.bbox.height
+    return (round(b.x0), round(height - b.y1), round(b.x1), round(height - b.y0))
+
+
+def figure_size_px(num_samples: int) -> tuple[int, int]:
+    rows = -(-num_samples // SAMPLES_PER_ROW)
+    return round(WIDTH_IN * DPI), round((TOP_IN + rows * ROW_IN) * DPI)
+
+
+def _draw_map(fig: Figure, ax: Any, ov: Overview) -> None:
+    if ov.terrain is not None:
+        heights, extent = ov.terrain
+        im = ax.imshow(heights, extent=extent, cmap="gist_earth", interpolation="bilinear")
+        fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02, label="ground height [m]")
+    pos = np.array([p.T_world_from_cam[:3, 3] for p in ov.poses])
+    head = np.array([heading_xy(p.T_world_from_cam) for p in ov.poses])
+    ax.scatter(pos[:, 0], pos[:, 1], s=8, c="red", edgecolors="white", linewidths=0.3, zorder=3)
+    ax.quiver(pos[:, 0], pos[:, 1], head[:, 0], head[:, 1], color="red", zorder=3, angles="xy", scale=25,
+              width=0.003)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{len(ov.poses)} cameras, arrows: top of image{ov.map_note}", fontsize=9)
+
+
+def _draw_histograms(axes: list[Any], ov: Overview) -> None:
+    alt = np.array([p.altitude_m for p in ov.poses])
+    lo, hi = ov.altitude_range
+    ax = axes[0]
+    ax.hist(alt, bins=np.linspace(0.0, hi * 1.05, 26), color="tab:blue")
+    for x in (lo, hi):
+        ax.axvline(x, color="k", ls="--", lw=0.8)
+    ax.set_title(f"altitude above ground: mean {alt.mean():.1f} m\n(sampled uniform {lo:g}..{hi:g})", fontsize=9)
+    ax.set_xlabel("m")
+
+    ax = axes[1]
+    bins = np.linspace(-ov.tilt * 1.6 - 1, ov.tilt * 1.6 + 1, 33)
+    ax.hist([p.off_nadir_deg for p in ov.poses], bins=bins, color="tab:gray", alpha=0.6, label="off-nadir")
+    ax.hist([p.tilt_x_deg for p in ov.poses], bins=bins, histtype="step", color="tab:orange", label="tilt x")
+    ax.hist([p.tilt_y_deg for p in ov.poses], bins=bins, histtype="step", color="tab:green", label="tilt y")
+    ax.axvline(-ov.tilt, color="k", ls="--", lw=0.8)
+    ax.axvline(ov.tilt, color="k", ls="--", lw=0.8)
+    ax.legend(fontsize=7)
+    ax.set_title(f"tilt (sampled uniform +-{ov.tilt:g})", fontsize=9)
+    ax.set_xlabel("deg")
+
+    ax = axes[2]
+    d = ov.depths_m[np.isfinite(ov.depths_m)]
+    ax.hist(d, bins=40, color="tab:purple")
+    ax.set_title(f"depth, {ov.depth_label}\nmedian {np.median(d):.1f} m, max {d.max():.1f} m", fontsize=9)
+    ax.set_xlabel("m")
+
+
+def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: np.random.Generator) -> None:
+    rgb, disks = radar_overlay(sample, rng)
+    ax_rgb.imshow(rgb, interpolation="antialiased")
+    for u, v, d in disks:
+        ax_rgb.scatter([u], [v], s=60, facecolors="none", edgecolors=np.array(RADAR_RGB) / 255, linewidths=1.0)
+        ax_rgb.annotate(f"{d:.1f} m", (u, v), xytext=(4, 4), textcoords="offset points", fontsize=6, color="white",
+                        bbox={"boxstyle": "round,pad=0.1", "fc": "black", "alpha": 0.5, "lw": 0})
+    ax_rgb.set_title(f"{sample.key}  alt {sample.meta['altitude_m']:.1f} m, tilt {sample.meta['off_nadir_deg']:.0f} deg",
+                     fontsize=7)
+    im = ax_depth.imshow(sample.depth, cmap="viridis", interpolation="antialiased")
+    fig.colorbar(im, ax=ax_depth, fraction=0.05, pad=0.02).set_label("m", fontsize=7)
+    ax_depth.set_title(f"depth {sample.depth.min():.1f}..{sample.depth.max():.1f} m", fontsize=7)
+    for ax in (ax_rgb, ax_depth):
+        ax.set_xticks([])
+        ax.set_yticks([])
+
+
+def draw(png: str | Path, ov: Overview, samples: list[Sample], seed: int = 0) -> dict[str, tuple[int, int, int, int]]:
+    """Write the figure; returns each panel's pixel box in the PNG (left, top, right, bottom)."""
+    width, height = figure_size_px(len(samples))
+    fig = Figure(figsize=(width / DPI, height / DPI), dpi=DPI)
+    FigureCanvasAgg(fig)
+    h_in = height / DPI
+    top_frac = TOP_IN / h_in
+    top = fig.add_gridspec(1, 4, width_ratios=[1.5, 1, 1, 1], left=0.045, right=0.985, wspace=0.4,
+                           bottom=1 - top_frac + 0.55 / h_in, top=1 - 0.8 / h_in)
+    fig.suptitle(ov.title, fontsize=11, y=1 - 0.1 / h_in, va="top")
+    ax_map = fig.add_subplot(top[0])
+    _draw_map(fig, ax_map, ov)
+    ax_hist = [fig.add_subplot(top[i]) for i in (1, 2, 3)]
+    _draw_histograms(ax_hist, ov)
+    panels = {"map": ax_map, "altitude": ax_hist[0], "tilt": ax_hist[1], "depth": ax_hist[2]}
+    if samples:
+        rows = -(-len(samples) // SAMPLES_PER_ROW)
+        sheet = fig.add_gridspec(rows, 2 * SAMPLES_PER_ROW, left=0.01, right=0.975, bottom=0.01,
+                                 top=1 - top_frac - 0.05 / h_in, wspace=0.2, hspace=0.25)
+        for i, sample in enumerate(samples):
+            r, c = divmod(i, SAMPLES_PER_ROW)
+            ax_rgb, ax_depth = fig.add_subplot(sheet[r, 2 * c]), fig.add_subplot(sheet[r, 2 * c + 1])
+            _draw_sample(fig, ax_rgb, ax_depth, sample, np.random.default_rng([seed, int(sample.meta["index"])]))
+            panels[f"{sample.key}.rgb"], panels[f"{sample.key}.depth"] = ax_rgb, ax_depth
+    fig.canvas.draw()
+    boxes = {name: _box(fig, ax) for name, ax in panels.items()}
+    try:
+        fig.savefig(png, dpi=DPI, format="png")
+    except OSError as exc:
+        raise SynthgenError(f"cannot write {png}: {exc.strerror or exc}") from None
+    return boxes
+
+
+def _load_map_mesh(path: str | Path, up_axis: str, sha256: str | None) -> tuple[Mesh | None, str]:
+    """The mesh for the map background; a missing or different file only costs the background."""
+    try:
+        mesh = load_mesh(path, up_axis)
+    except SynthgenError:
+        return None, f"\n(no map: mesh {path} not found, pass --mesh)"
+    if sha256 is not None and mesh.sha256 != sha256:
+        return None, f"\n(no map: {path} is not the mesh this dataset was rendered from)"
+    return mesh, ""
+
+
+def _pick_samples(shards: Iterable[Path], keys: set[str]) -> list[Sample]:
+    return [decode_sample(key, members, where=f"{shard.name}: ") for shard in shards
+            for key, members in iter_shard_members(shard) if key in keys]
+
+
+def preview_dataset(root: str | Path, png: str | Path, n: int = 8, seed: int = 0,
+                    mesh: str | Path | None = None) -> dict[str, Any]:
+    """Draw a rendered dataset: ``n`` random samples, every pose, and the histograms."""
+    if n < 1:
+        raise SynthgenError(f"--n must be at least 1 sample to show, got {n}")
+    ds = open_dataset(root)
+    m = ds.manifest
+    metas = [meta for shard in ds.shard_paths for meta in iter_shard_meta(shard)]
+    if not metas:
+        raise SynthgenError(f"{root} holds no samples to preview")
+    rng = np.random.default_rng(seed)
+    chosen = sorted(rng.choice(len(metas), size=min(n, len(metas)), replace=False).tolist())
+    keys = {f"{metas[i]['index']:09d}" for i in chosen}
+    samples = _pick_samples(ds.shard_paths, keys)
+    map_mesh, note = _load_map_mesh(mesh if mesh is not None else m["mesh"]["path"], m["mesh"]["up_axis"],
+                                    m["mesh"]["sha256"])
+    cfg, stats = m["config"], m["stats"]
+    ov = Overview(
+        title=(f"{Path(root).name}: {len(metas)} samples {ds.width}x{ds.height}, seed {m['seed']}, "
+               f"acceptance {100 * stats['acceptance_rate']:.1f}% of {stats['candidates']} candidates"),
+        poses=[PoseRow.from_meta(meta) for meta in metas],
+        depths_m=np.concatenate([s.depth.ravel() for s in samples]),
+        depth_label=f"all pixels of the {len(samples)} samples shown",
+        altitude_range=(float(cfg["altitude"][0]), float(cfg["altitude"][1])),
+        tilt=float(cfg["tilt"]),
+        terrain=terrain_map(map_mesh, RayCaster(map_mesh)) if map_mesh is not None else None,
+        map_note=note,
+    )
+    panels = draw(png, ov, samples, seed)
+    return {"png": str(png), "num_samples": len(metas), "shown": [s.key for s in samples], "panels": panels}
+
+
+@dataclass(frozen=True)
+class DryRun:
+    poses: list[Pose]
+    rejections: list[Rejections]
+    seconds: float
+
+    @property
+    def candidates(self) -> int:
+        return len(self.poses) + sum(sum(r.as_dict().values()) for r in self.rejections)
+
+
+def sample_poses(config: RenderConfig) -> tuple[DryRun, Mesh, RayCaster]:
+    """The poses ``render(config)`` would use, without rendering (bar the rare post-render rejection)."""
+    t0 = time.monotonic()
+    config.validate()
+    config = config.resolved()
+    mesh = load_mesh(config.mesh, config.up_axis)
+    caster = RayCaster(mesh)
+    search = PoseSearch(config, mesh, caster, intrinsics_of(config))
+    rejections = [Rejections() for _ in range(config.n)]
+    poses = [search.find(i, 0, rejections[i]) for i in range(config.n)]
+    return DryRun(poses, rejections, time.monotonic() - t0), mesh, caster
+
+
+def grid_depths(mesh: Mesh, intr: Intrinsics, poses: list[Pose], grid: tuple[int, int] = DEPTH_GRID) -> np.ndarray:
+    """Planar depth on a coarse pixel grid of every pose, by ray cast: the dry run's depth histogram."""
+    us, vs = np.meshgrid(np.linspace(0, intr.width - 1, grid[0]), np.linspace(0, intr.height - 1, grid[1]))
+    rays_cam = pixel_rays(intr, us.ravel(), vs.ravel())  # z = 1: planar depth = distance / |ray|
+    R = np.stack([p.T_world_from_cam[:3, :3] for p in poses])
+    rays = np.einsum("pij,rj->pri", R, rays_cam).reshape(-1, 3)
+    scale = np.linalg.norm(rays, axis=1)
+    origins = np.repeat(np.stack([p.position for p in poses]), len(rays_cam), axis=0)
+    loc, idx, _ = mesh.as_trimesh().ray.intersects_location(origins, rays / scale[:, None], multiple_hits=False)
+    depth = np.full(len(rays), np.nan)
+    depth[idx] = np.linalg.norm(loc - origins[idx], axis=1) / scale[idx]
+    return depth
+
+
+def dry_run(config: RenderConfig, png: str | Path) -> dict[str, Any]:
+    """``render --dry-run``: sample every pose as a render would, draw map and histograms, no rendering."""
+    run, mesh, caster = sample_poses(config)
+    rejected = {k: sum(r.as_dict()[k] for r in run.rejections) for k in Rejections().as_dict()}
+    config = config.resolved()
+    intr = intrinsics_of(config)
+    result: dict[str, Any] = {
+        "png": str(png),
+        "num_samples": len(run.poses),
+        "candidates": run.candidates,
+        "acceptance_rate": len(run.poses) / run.candidates,
+        "rejected": rejected,
+        "seconds": run.seconds,
+    }
+    ov = Overview(
+        title=(f"dry run of {Path(config.mesh).name}: {config.n} poses {intr.width}x{intr.height}, seed {config.seed}, "
+               f"acceptance {100 * result['acceptance_rate']:.1f}% of {run.candidates} candidates (no rendering)"),
+        poses=[PoseRow.from_pose(p) for p in run.poses],
+        depths_m=grid_depths(mesh, intr, run.poses),
+        depth_label=f"ray cast, {DEPTH_GRID[0]}x{DEPTH_GRID[1]} px grid per pose",
+        altitude_range=config.altitude,
+        tilt=config.tilt,
+        terrain=terrain_map(mesh, caster),
+    )
+    result["panels"] = draw(png, ov, [])
+    return result
+
+
+def format_dry_run(result: dict[str, Any]) -> str:
+    """The dry run's one-line report for the terminal."""
+    rej = result["rejected"]
+    return (f"dry run: {result['num_samples']} poses from {result['candidates']} candidates in {result['seconds']:.1f} s, "
+            f"accepted {100 * result['acceptance_rate']:.1f}% (rejected: {rej['no_surface']} no surface below, "
+            f"{rej['precheck']} saw past the mesh); wrote {result['png']}")
+
+
+def _cmd_preview(args: argparse.Namespace) -> int:
+    result = preview_dataset(args.dir, args.png, n=args.n, seed=args.seed, mesh=args.mesh)
+    print(f"wrote {result['png']}: {len(result['shown'])} of {result['num_samples']} samples shown")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``synthgen preview`` to the CLI."""
+    p = subparsers.add_parser("preview", help="draw a dataset's samples, camera poses and histograms into a PNG",
+                              description=(
+                                  "One PNG: a contact sheet of random samples (RGB with synthetic radar disks, "
+                                  "depth with a metre scale), a top-down map of the mesh with every camera, and "
+                                  "histograms of altitude above ground, tilt and depth."))
+    p.add_argument("dir", metavar="DIR", help="a rendered synthgen dataset")
+    p.add_argument("--png", required=True, metavar="FILE", help="where to write the picture")
+    p.add_argument("--n", type=int, default=8, metavar="N", help="samples on the contact sheet (8)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="which random samples, and their radar (0)")
+    p.add_argument("--mesh", metavar="PATH", help="the mesh, if not at the path the manifest records")
+    p.set_defaults(func=_cmd_preview)
