@@ -36,9 +36,9 @@ class Progress:
 
     def _line(self) -> str:
         rate = self._rate()
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        eta = f"{(self.total - self.done) / rate:.0f} s" if rate > 0 else "?"
         return (f"{self.desc}: {self.done}/{self.total} accepted, {self.rejected} rejected, "
-                f"{rate:.2f} frames/s, ETA {eta:.0f} s")
+                f"{rate:.2f} frames/s, ETA {eta}")
 
     def accept(self, count: int = 1) -> None:
         self.done += count
@@ -49,12 +49,13 @@ class Progress:
             self._last = time.monotonic()
             print(self._line(), file=self.stream, flush=True)
 
-    def reject(self, count: int = 1) -> None:
-        self.rejected += count
+    def set_rejected(self, count: int) -> None:
+        self.rejected = count
 
     def close(self) -> None:
+        """Finish the bar; a plain-line log gets a last line only if this run accepted frames."""
         if self._bar is not None:
             self._bar.set_postfix(rejected=self.rejected)
             self._bar.close()
-        elif self.enabled:
+        elif self.enabled and self.done > self._initial:
             print(self._line(), file=self.stream, flush=True)

@@ -68,6 +68,12 @@ class PoseSearch:
         self.xy_bounds = mesh.bounds[:, :2]
         self.tried = 0
         self.passed = 0
+        self.rendered_background = 0
+
+    @property
+    def rejected(self) -> int:
+        """Candidates turned down so far, before or after rendering."""
+        return self.tried - self.passed + self.rendered_background
 
     def find(self, index: int, start: int, rej: Rejections) -> Pose:
         for attempt in range(start, self.config.max_attempts):
@@ -221,26 +227,30 @@ def _render_indices(config: RenderConfig, mesh: Mesh, intr: Intrinsics, spec: Sc
     search = PoseSearch(config, mesh, caster, intr)
     rejections = {i: Rejections() for i in todo}
     queue = list(reversed(todo))
+    first = search.find(queue[-1], 0, rejections[queue[-1]])  # a hopeless mesh fails before Blender starts
     bar = Progress(config.n, initial=config.n - len(todo), enabled=progress)
     rendered = 0
     state = writer.state_dir
     try:
         with BlenderSession(spec, state / "scratch", state / "logs" / "blender.log", blender) as session:
+            session.submit(first)
+            queue.pop()
             while queue or session.pending:
                 while queue and session.pending < IN_FLIGHT:
                     i = queue.pop()
                     session.submit(search.find(i, 0, rejections[i]))
+                    bar.set_rejected(search.rejected)
                 pose, frame = session.receive()
                 rej = rejections[pose.index]
                 if not depth_is_valid(frame.depth):  # the pre-check missed a hole: draw this index again
                     rej.render += 1
-                    bar.reject()
+                    search.rendered_background += 1
                     session.submit(search.find(pose.index, pose.attempt + 1, rej))
+                    bar.set_rejected(search.rejected)
                     continue
                 writer.stage(pose.index, encode_sample(pose, frame, intr, rej))
                 writer.pack_shard_of(pose.index)
                 rendered += 1
-                bar.reject(sum(rej.as_dict().values()) - rej.render)
                 bar.accept()
     finally:
         bar.close()

@@ -1,0 +1,134 @@
+"""The command line as a user meets it: one-line errors, nothing left behind, quiet Blender, progress."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from tests.conftest import DEMO_MESH, grid_terrain, noise_texture, run_cli, write_textured_obj
+
+SMALL = ["--width", "32", "--height", "24", "--device", "cpu"]
+
+
+def assert_clean_error(result, needle: str, out=None):
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("synthgen") and "error" in lines[0]
+    assert needle in lines[0], lines[0]
+    assert "Traceback" not in result.stderr + result.stdout
+    if out is not None:
+        assert not (out / "manifest.json").exists()
+
+
+@pytest.fixture
+def faceless_obj(tmp_path):
+    p = tmp_path / "points.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    return p
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--n", "0"], "--n must be a positive"),
+    (["--n", "-3"], "--n must be a positive"),
+    (["--n", "2", "--altitude", "50", "10"], "0 < MIN <= MAX"),
+    (["--n", "2", "--altitude", "-5", "10"], "0 < MIN <= MAX"),
+    (["--n", "2", "--tilt", "90"], "--tilt must be in [0, 90)"),
+    (["--n", "2", "--tilt", "120"], "--tilt must be in [0, 90)"),
+    (["--n", "2", "--bogus-flag"], "unrecognized arguments: --bogus-flag"),
+    (["--n", "two"], "invalid int value"),
+    (["--n", "2", "--fx", "500", "--fy", "400"], "non-square pixels"),
+])
+def test_bad_settings(tmp_path, args, needle):
+    out = tmp_path / "out"
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--out", str(out), *SMALL, *args)
+    assert_clean_error(result, needle, out)
+    assert not out.exists()
+
+
+def test_bad_mesh_files(tmp_path, faceless_obj):
+    empty = tmp_path / "empty.obj"
+    empty.write_text("")
+    garbage = tmp_path / "garbage.ply"
+    garbage.write_bytes(b"\x00\xff" * 300)
+    nan_obj = tmp_path / "nan.obj"
+    nan_obj.write_text("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    cases = [
+        (tmp_path / "missing.obj", "does not exist"),
+        (empty, "is empty"),
+        (garbage, "cannot read mesh file"),
+        (faceless_obj, "has no faces"),
+        (nan_obj, "non-finite"),
+        (tmp_path / "mesh.xyz", "does not exist"),
+    ]
+    (tmp_path / "notamesh.txt").write_text("hello")
+    cases.append((tmp_path / "notamesh.txt", "unsupported format"))
+    for mesh, needle in cases:
+        out = tmp_path / f"out_{mesh.stem}"
+        result = run_cli("render", "--mesh", str(mesh), "--n", "2", "--out", str(out), *SMALL)
+        assert_clean_error(result, needle, out)
+        assert not out.exists()
+
+
+def test_unwritable_output_directory(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "1", "--out", str(blocker / "sub"), *SMALL)
+    assert_clean_error(result, "cannot write to output directory")
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "1", "--out", str(blocker), *SMALL)
+    assert_clean_error(result, "not a directory")
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "1", "--out", "/proc/synthgen-test", *SMALL)
+    assert_clean_error(result, "cannot write to output directory")
+
+
+def test_foreign_directory_refused(tmp_path):
+    out = tmp_path / "photos"
+    out.mkdir()
+    (out / "holiday.jpg").write_bytes(b"x")
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "1", "--out", str(out), *SMALL)
+    assert_clean_error(result, "not empty and holds no synthgen dataset", out)
+    assert sorted(p.name for p in out.iterdir()) == ["holiday.jpg"]
+
+
+def test_hopeless_mesh_exits_with_acceptance_rate(tmp_path):
+    v, f = grid_terrain(6.0, 3)
+    mesh = write_textured_obj(tmp_path / "tiny.obj", v, f, noise_texture(16))
+    out = tmp_path / "out"
+    result = run_cli("render", "--mesh", str(mesh), "--n", "3", "--out", str(out), "--max-attempts", "200",
+                     "--altitude", "40", "51", *SMALL)
+    assert_clean_error(result, "0 of 200 candidates passed so far (0.00%)", out)
+    assert not out.exists()
+
+
+def test_render_quiet_blender_line_progress_and_report(tmp_path):
+    out = tmp_path / "ds"
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "3", "--out", str(out), *SMALL)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == ""
+    text = result.stderr
+    assert "render: 3/3 accepted" in text  # not a TTY: plain progress lines
+    assert "\r" not in text
+    assert "altitude above ground" in text and "off-nadir" in text and "accepted" in text
+    for chatter in ("Fra:", "Saved:", "Blender 5", "Read blend", "Cycles"):
+        assert chatter not in text
+    log = (out / ".synthgen" / "logs" / "blender.log").read_text()
+    assert "Saved" in log or "Fra:" in log or "Time" in log
+    assert json.loads((out / "manifest.json").read_text())["num_samples"] == 3
+
+
+def test_config_file_and_flags_win(tmp_path):
+    cfg = tmp_path / "site.yaml"
+    cfg.write_text(yaml.safe_dump({"mesh": str(DEMO_MESH), "n": 2, "tilt": 5.0, "altitude": [10, 20],
+                                   "width": 32, "height": 24, "shard-size": 7, "device": "cpu"}))
+    out = tmp_path / "ds"
+    result = run_cli("render", "--config", str(cfg), "--out", str(out), "--tilt", "3", "--quiet")
+    assert result.returncode == 0, result.stderr
+    config = json.loads((out / "manifest.json").read_text())["config"]
+    assert config["tilt"] == 3.0 and config["altitude"] == [10.0, 20.0] and config["shard_size"] == 7
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tilt: 5\nwarp_drive: on\n")
+    assert_clean_error(run_cli("render", "--config", str(bad), "--out", str(tmp_path / "x")), "unknown setting")
+    assert_clean_error(run_cli("render", "--config", str(tmp_path / "none.yaml")), "does not exist")
+    assert_clean_error(run_cli("render", "--n", "3"), "missing required setting(s): --mesh, --out")
