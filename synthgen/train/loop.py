@@ -194,7 +194,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                 bar.update()
                 bar.set_postfix(loss=f"{loss.item():.4f}", lr=f"{lrs[0]:.2e}")
             log_file.flush()
-            metrics = evaluate(model, val_sources, sample_cfg, device, workers=0, seed=cfg.seed)
+            metrics = evaluate(model, val_sources, sample_cfg, device, workers=cfg.workers, seed=cfg.seed)
             result.validation.append(metrics)
             for name, m in metrics.items():
                 val_log.writerow([epoch, name, m["abs_rel"], m["delta1"], m["rmse"], int(m["samples"])])
