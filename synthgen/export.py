@@ -1,0 +1,155 @@
+"""``synthgen export``: a dataset as plain folders, or in the layout of the paper's published trainer.
+
+Shards suit training at scale, but people also want to open a frame in an image viewer, load depth
+in a notebook, or feed the original radarmeetsvision trainer (``BlearnDataset``), which reads
+``rgb/00000_rgb.jpg``, ``depth/00000_d.npy`` and ``depth/depth_norm_map.txt``.
+
+folder: ``rgb/<key>.png`` and ``depth/<key>.exr`` are the shard members byte for byte (or depth as
+``.npy``), ``poses.csv`` holds every number of each sample's JSON, ``manifest.json`` the source's.
+blearn: also ``poses.txt`` as blearn wrote it: ``i, x, y, z, quat x, quat y, quat z, quat w``, the
+position and orientation of the Blender camera object (looking down its -z, y up) in the world frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+import trimesh
+
+from synthgen.camera import blender_matrix_world
+from synthgen.dataset.codec import decode_depth_exr, decode_png
+from synthgen.dataset.reader import iter_shard_members, open_dataset
+from synthgen.errors import SynthgenError
+from synthgen.progress import Progress
+
+FORMATS = ("folder", "blearn")
+DEPTH_FORMATS = ("exr", "npy")
+JPEG_QUALITY = 95
+SCALARS = ("altitude_m", "ground_z_m", "tilt_x_deg", "tilt_y_deg", "yaw_deg", "off_nadir_deg", "depth_min_m",
+           "depth_max_m")
+POSE_COLUMNS = ("key", "index", "width", "height", "fx", "fy", "cx", "cy",
+                *(f"T{r}{c}" for r in range(4) for c in range(4)), *SCALARS)
+BLEARN_POSES_HEADER = "Poses of project 000, format: i, x, y, z, quat x, quat y, quat z, quat w"
+
+Writer = Callable[[Path, str, dict[str, bytes], dict[str, Any]], None]
+
+
+def pose_row(key: str, meta: dict[str, Any]) -> list[str]:
+    """One poses.csv row; ``repr`` of a float reads back as the same float."""
+    K = meta["K"]
+    values = [meta["index"], meta["width"], meta["height"], K[0][0], K[1][1], K[0][2], K[1][2],
+              *(v for row in meta["T_world_from_cam"] for v in row), *(meta[name] for name in SCALARS)]
+    return [key, *(repr(v) for v in values)]
+
+
+def blender_pose(T_world_from_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position, quaternion x, y, z, w) of the Blender camera object that renders this OpenCV pose."""
+    M = blender_matrix_world(np.asarray(T_world_from_cam, dtype=np.float64))
+    w, x, y, z = trimesh.transformations.quaternion_from_matrix(M)
+    q = np.array([x, y, z, w])
+    return M[:3, 3], (q if w >= 0 else -q)  # one of the two equal quaternions, w >= 0
+
+
+def depth_norm_line(depth_max_m: float) -> str:
+    """BlearnDataset's depth range file: its valid mask keeps min < depth <= max, so max rounds up."""
+    return f"Depth min: 0.000000 to 0, depth max: {math.ceil(depth_max_m * 1e6) / 1e6:.6f} to 1\n"
+
+
+def _npy_bytes(depth: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, depth.astype(np.float32, copy=False))
+    return buf.getvalue()
+
+
+def _folder_writer(depth_format: str) -> Writer:
+    def write(out: Path, key: str, members: dict[str, bytes], meta: dict[str, Any]) -> None:
+        (out / "rgb" / f"{key}.png").write_bytes(members["rgb.png"])
+        depth = members["depth.exr"] if depth_format == "exr" else _npy_bytes(decode_depth_exr(members["depth.exr"]))
+        (out / "depth" / f"{key}.{depth_format}").write_bytes(depth)
+    return write
+
+
+def _write_blearn(out: Path, key: str, members: dict[str, bytes], meta: dict[str, Any]) -> None:
+    i = int(meta["index"])
+    bgr = np.ascontiguousarray(decode_png(members["rgb.png"])[:, :, ::-1])
+    if not cv2.imwrite(str(out / "rgb" / f"{i:05d}_rgb.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]):
+        raise SynthgenError(f"cannot write {out / 'rgb'}/{i:05d}_rgb.jpg")
+    (out / "depth" / f"{i:05d}_d.npy").write_bytes(_npy_bytes(decode_depth_exr(members["depth.exr"])))
+
+
+def _prepare(out: Path) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise SynthgenError(f"export directory {out} exists and is not empty; use another --out")
+    try:
+        for sub in ("rgb", "depth"):
+            (out / sub).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SynthgenError(f"cannot create export directory {out}: {exc.strerror or exc}") from None
+
+
+def export(root: str | Path, out: str | Path, fmt: str = "folder", depth_format: str | None = None,
+           progress: bool = False) -> dict[str, Any]:
+    """Write every sample of the dataset at ``root`` to ``out`` in ``fmt``; returns what was written.
+
+    ``depth_format`` defaults to exr for folder (lossless, as in the shards) and is npy for blearn.
+    """
+    depth_format = depth_format or ("npy" if fmt == "blearn" else "exr")
+    if fmt not in FORMATS:
+        raise SynthgenError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if depth_format not in DEPTH_FORMATS or (fmt == "blearn" and depth_format != "npy"):
+        allowed = "npy" if fmt == "blearn" else ", ".join(DEPTH_FORMATS)
+        raise SynthgenError(f"--depth for --format {fmt} must be {allowed}, got {depth_format!r}")
+    ds = open_dataset(root)
+    out = Path(out)
+    _prepare(out)
+    write = _write_blearn if fmt == "blearn" else _folder_writer(depth_format)
+    rows, poses, depth_max = [], [], 0.0
+    bar = Progress(len(ds), desc="export", enabled=progress)
+    try:
+        for shard in ds.shard_paths:
+            for key, members in iter_shard_members(shard):
+                meta = json.loads(members["json"])
+                write(out, key, members, meta)
+                rows.append(pose_row(key, meta))
+                poses.append((int(meta["index"]), *blender_pose(meta["T_world_from_cam"])))
+                depth_max = max(depth_max, float(meta["depth_max_m"]))
+                bar.accept()
+    finally:
+        bar.close()
+    if fmt == "folder":
+        (out / "poses.csv").write_text("\n".join(",".join(r) for r in [list(POSE_COLUMNS), *rows]) + "\n")
+        (out / "manifest.json").write_text(json.dumps(ds.manifest, indent=2, sort_keys=True) + "\n")
+    else:
+        lines = [f"{i}, {', '.join(repr(float(v)) for v in (*p, *q))}" for i, p, q in poses]
+        (out / "poses.txt").write_text("\n".join([BLEARN_POSES_HEADER, *lines]) + "\n")
+        (out / "depth" / "depth_norm_map.txt").write_text(depth_norm_line(depth_max))
+    return {"out": str(out), "format": fmt, "num_samples": len(rows)}
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    result = export(args.dir, args.out, args.format, args.depth, progress=not args.quiet)
+    if not args.quiet:
+        print(f"exported {result['num_samples']} samples to {result['out']} ({result['format']})")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``synthgen export`` to the CLI."""
+    p = subparsers.add_parser("export", help="write a dataset as plain folders or the paper's blearn layout",
+                              description=(
+                                  "folder: rgb/<key>.png, depth/<key>.exr (or .npy), poses.csv, manifest.json. "
+                                  "blearn: rgb/00000_rgb.jpg, depth/00000_d.npy, depth/depth_norm_map.txt, poses.txt, "
+                                  "as the paper's published trainer reads them."))
+    p.add_argument("dir", metavar="DIR", help="a rendered synthgen dataset")
+    p.add_argument("--out", required=True, metavar="DIR", help="new (or empty) directory to write")
+    p.add_argument("--format", choices=FORMATS, default="folder", help="layout (folder)")
+    p.add_argument("--depth", choices=DEPTH_FORMATS, help="depth files for --format folder: exr (default) or npy")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_export)
