@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,17 +27,30 @@ WORLD_FROM_FILE = {
 
 @dataclass(frozen=True)
 class Mesh:
-    """Triangles in the Z-up world frame, float64, plus where they came from."""
+    """Triangles in the local Z-up frame, float64, plus where they came from and how Blender gets them.
+
+    local = world - offset: the world is the mesh's own coordinates turned Z-up (UTM stays UTM);
+    the local frame keeps georeferenced numbers small enough for float32 (Blender, Embree).
+    """
 
     path: Path
     sha256: str
     up_axis: str
-    vertices: np.ndarray  # (V, 3) float64, world frame
+    vertices: np.ndarray  # (V, 3) float64, local frame
     faces: np.ndarray  # (F, 3) int64
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # world = local + offset
+    render_path: Path | None = None  # the file Blender imports (default: ``path``)
+    blender_matrix: np.ndarray | None = None  # maps what Blender imports to the local frame
 
     @property
     def world_from_file(self) -> np.ndarray:
         return WORLD_FROM_FILE[self.up_axis]
+
+    @property
+    def blender_source(self) -> tuple[Path, np.ndarray]:
+        """(file for Blender to import, 4x4 matrix taking its coordinates to the local frame)."""
+        matrix = self.blender_matrix if self.blender_matrix is not None else self.world_from_file
+        return (self.render_path or self.path), matrix
 
     @property
     def bounds(self) -> np.ndarray:

@@ -96,15 +96,19 @@ class PoseSearch:
         )
 
 
-def sample_meta(pose: Pose, intr: Intrinsics, rej: Rejections, depth: np.ndarray) -> dict[str, Any]:
+def sample_meta(pose: Pose, intr: Intrinsics, rej: Rejections, depth: np.ndarray,
+                offset: np.ndarray) -> dict[str, Any]:
+    """The sample's JSON; poses and heights go back to the mesh's own (world) coordinates."""
+    T = pose.T_world_from_cam.copy()
+    T[:3, 3] += offset
     return {
         "index": pose.index,
         "width": intr.width,
         "height": intr.height,
         "K": intr.K.tolist(),
-        "T_world_from_cam": pose.T_world_from_cam.tolist(),
+        "T_world_from_cam": T.tolist(),
         "altitude_m": pose.altitude_m,
-        "ground_z_m": pose.ground_z,
+        "ground_z_m": pose.ground_z + float(offset[2]),
         "tilt_x_deg": pose.tilt_x_deg,
         "tilt_y_deg": pose.tilt_y_deg,
         "yaw_deg": pose.yaw_deg,
@@ -118,11 +122,12 @@ def sample_meta(pose: Pose, intr: Intrinsics, rej: Rejections, depth: np.ndarray
     }
 
 
-def encode_sample(pose: Pose, frame: Frame, intr: Intrinsics, rej: Rejections) -> dict[str, bytes]:
+def encode_sample(pose: Pose, frame: Frame, intr: Intrinsics, rej: Rejections,
+                  offset: np.ndarray) -> dict[str, bytes]:
     return {
         "rgb.png": encode_png(frame.rgb),
         "depth.exr": encode_depth_exr(frame.depth),
-        "json": encode_json(sample_meta(pose, intr, rej, frame.depth)),
+        "json": encode_json(sample_meta(pose, intr, rej, frame.depth, offset)),
     }
 
 
@@ -193,7 +198,8 @@ def render(config: RenderConfig, progress: bool = True, blender: str | None = No
     config = config.resolved()
     intr = intrinsics_of(config)
     mesh = load_mesh(config.mesh, config.up_axis)
-    spec = SceneSpec(config.mesh, mesh.world_from_file, intr, config.shading, config.samples, config.device,
+    blender_mesh, blender_matrix = mesh.blender_source
+    spec = SceneSpec(str(blender_mesh), blender_matrix, intr, config.shading, config.samples, config.device,
                      config.seed)
     spec.setup_request()  # fails early on a camera Blender cannot represent
     out, created = prepare_output(config, mesh)
@@ -214,7 +220,8 @@ def render(config: RenderConfig, progress: bool = True, blender: str | None = No
         "num_samples": config.n,
         "seed": config.seed,
         "config": config.dataset_settings(),
-        "mesh": {"path": str(config.mesh), "sha256": mesh.sha256, "up_axis": config.up_axis},
+        "mesh": {"path": str(config.mesh), "sha256": mesh.sha256, "up_axis": config.up_axis,
+                 "offset": mesh.offset.tolist()},
         "camera": {"width": intr.width, "height": intr.height, "K": intr.K.tolist()},
         "stats": stats,
     })
@@ -248,7 +255,7 @@ def _render_indices(config: RenderConfig, mesh: Mesh, intr: Intrinsics, spec: Sc
                     session.submit(search.find(pose.index, pose.attempt + 1, rej))
                     bar.set_rejected(search.rejected)
                     continue
-                writer.stage(pose.index, encode_sample(pose, frame, intr, rej))
+                writer.stage(pose.index, encode_sample(pose, frame, intr, rej, mesh.offset))
                 writer.pack_shard_of(pose.index)
                 rendered += 1
                 bar.accept()
