@@ -38,6 +38,7 @@ TOP_IN = 4.5  # map + histograms
 ROW_IN = 2.0  # one contact-sheet row
 SAMPLES_PER_ROW = 4  # two panels each: RGB + radar, depth
 MAP_CELLS = 200  # ray-cast heights per side of the terrain map
+MAX_ARROWS = 200  # headings drawn; more would hide the map
 DEPTH_GRID = (16, 12)  # dry run: rays per pose for the depth histogram (columns, rows)
 RADAR_RGB = (255, 40, 40)
 
@@ -120,14 +121,18 @@ def _draw_map(fig: Figure, ax: Any, ov: Overview) -> None:
         im = ax.imshow(heights, extent=extent, cmap="gist_earth", interpolation="bilinear")
         fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02, label="ground height [m]")
     pos = np.array([p.T_world_from_cam[:3, 3] for p in ov.poses])
-    head = np.array([heading_xy(p.T_world_from_cam) for p in ov.poses])
-    ax.scatter(pos[:, 0], pos[:, 1], s=8, c="red", edgecolors="white", linewidths=0.3, zorder=3)
-    ax.quiver(pos[:, 0], pos[:, 1], head[:, 0], head[:, 1], color="red", zorder=3, angles="xy", scale=25,
+    many = len(pos) > MAX_ARROWS
+    ax.scatter(pos[:, 0], pos[:, 1], s=2 if many else 8, c="red", alpha=0.4 if many else 1.0,
+               edgecolors="none" if many else "white", linewidths=0.3, zorder=3)
+    pick = np.linspace(0, len(pos) - 1, min(len(pos), MAX_ARROWS)).round().astype(int)
+    head = np.array([heading_xy(ov.poses[i].T_world_from_cam) for i in pick])
+    ax.quiver(pos[pick, 0], pos[pick, 1], head[:, 0], head[:, 1], color="red", zorder=3, angles="xy", scale=25,
               width=0.003)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{len(ov.poses)} cameras, arrows: top of image{ov.map_note}", fontsize=9)
+    arrows = f"{len(pick)} arrows" if many else "arrows"
+    ax.set_title(f"{len(ov.poses)} cameras, {arrows}: top of image{ov.map_note}", fontsize=9)
 
 
 def _draw_histograms(axes: list[Any], ov: Overview) -> None:
@@ -165,7 +170,7 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
         ax_rgb.scatter([u], [v], s=60, facecolors="none", edgecolors=np.array(RADAR_RGB) / 255, linewidths=1.0)
         ax_rgb.annotate(f"{d:.1f} m", (u, v), xytext=(4, 4), textcoords="offset points", fontsize=6, color="white",
                         bbox={"boxstyle": "round,pad=0.1", "fc": "black", "alpha": 0.5, "lw": 0})
-    ax_rgb.set_title(f"{sample.key}  alt {sample.meta['altitude_m']:.1f} m, tilt {sample.meta['off_nadir_deg']:.0f} deg",
+    ax_rgb.set_title(f"{sample.key}  alt {sample.meta['altitude_m']:.1f} m, off-nadir {sample.meta['off_nadir_deg']:.0f} deg",
                      fontsize=7)
     im = ax_depth.imshow(sample.depth, cmap="viridis", interpolation="antialiased")
     fig.colorbar(im, ax=ax_depth, fraction=0.05, pad=0.02).set_label("m", fontsize=7)
