@@ -156,7 +156,8 @@ def _from_opencv(data: dict[str, Any], path: Path) -> CameraCalibration:
     key = next(k for k in OPENCV_MATRIX_KEYS if k in data)
     K = np.array(_numbers(data[key], 9, f"{source}: {key}")).reshape(3, 3)
     if K[0, 1] != 0 or K[1, 0] != 0 or K[2].tolist() != [0.0, 0.0, 1.0]:
-        raise SynthgenError(f"{source}: {key} must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {K.tolist()}")
+        raise SynthgenError(
+            f"{source}: {key} must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {K.tolist()}")
     size = next(((data[w], data[h]) for w, h in OPENCV_SIZE_KEYS if w in data and h in data), None)
     if size is None:
         raise SynthgenError(f"{source} lacks the image size (image_width and image_height)")

@@ -98,7 +98,7 @@ def radar_overlay(sample: Sample, rng: np.random.Generator) -> tuple[np.ndarray,
     radar = synthetic_radar(sample.rgb, sample.depth, rng)
     rgb = sample.rgb.copy()
     rgb[radar > 0] = RADAR_RGB
-    count, labels, _, centroids = cv2.connectedComponentsWithStats((radar > 0).astype(np.uint8))
+    _, labels, _, centroids = cv2.connectedComponentsWithStats((radar > 0).astype(np.uint8))
     disks = [(float(u), float(v), float(radar[labels == i].max())) for i, (u, v) in enumerate(centroids) if i > 0]
     return rgb, disks
 
@@ -170,7 +170,8 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
         ax_rgb.scatter([u], [v], s=60, facecolors="none", edgecolors=np.array(RADAR_RGB) / 255, linewidths=1.0)
         ax_rgb.annotate(f"{d:.1f} m", (u, v), xytext=(4, 4), textcoords="offset points", fontsize=6, color="white",
                         bbox={"boxstyle": "round,pad=0.1", "fc": "black", "alpha": 0.5, "lw": 0})
-    ax_rgb.set_title(f"{sample.key}  alt {sample.meta['altitude_m']:.1f} m, off-nadir {sample.meta['off_nadir_deg']:.0f} deg",
+    meta = sample.meta
+    ax_rgb.set_title(f"{sample.key}  alt {meta['altitude_m']:.1f} m, off-nadir {meta['off_nadir_deg']:.0f} deg",
                      fontsize=7)
     im = ax_depth.imshow(sample.depth, cmap="viridis", interpolation="antialiased")
     fig.colorbar(im, ax=ax_depth, fraction=0.05, pad=0.02).set_label("m", fontsize=7)
@@ -330,7 +331,8 @@ def dry_run(config: RenderConfig, png: str | Path) -> dict[str, Any]:
 def format_dry_run(result: dict[str, Any]) -> str:
     """The dry run's one-line report for the terminal."""
     rej = result["rejected"]
-    return (f"dry run: {result['num_samples']} poses from {result['candidates']} candidates in {result['seconds']:.1f} s, "
+    return (f"dry run: {result['num_samples']} poses from {result['candidates']} candidates "
+            f"in {result['seconds']:.1f} s, "
             f"accepted {100 * result['acceptance_rate']:.1f}% (rejected: {rej['no_surface']} no surface below, "
             f"{rej['precheck']} saw past the mesh); wrote {result['png']}")
 
