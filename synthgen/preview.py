@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from synthgen.camera import Intrinsics, pixel_rays
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import Sample, decode_sample, iter_shard_members, iter_shard_meta, open_dataset
+from synthgen.dataset.writer import key_of
 from synthgen.errors import SynthgenError
 from synthgen.mesh import Mesh, load_mesh
 from synthgen.poses import Pose
@@ -226,7 +227,8 @@ def _load_map_mesh(path: str | Path, up_axis: str, sha256: str | None) -> tuple[
 
 
 def _pick_samples(shards: Iterable[Path], keys: set[str]) -> list[Sample]:
-    return [decode_sample(key, members, where=f"{shard.name}: ") for shard in shards
+    """Decode only the chosen samples, reading only the shards that hold them."""
+    return [decode_sample(key, members, where=f"{shard.name}: ") for shard in sorted(set(shards))
             for key, members in iter_shard_members(shard) if key in keys]
 
 
@@ -237,13 +239,13 @@ def preview_dataset(root: str | Path, png: str | Path, n: int = 8, seed: int = 0
         raise SynthgenError(f"--n must be at least 1 sample to show, got {n}")
     ds = open_dataset(root)
     m = ds.manifest
-    metas = [meta for shard in ds.shard_paths for meta in iter_shard_meta(shard)]
-    if not metas:
+    located = [(shard, meta) for shard in ds.shard_paths for meta in iter_shard_meta(shard)]
+    if not located:
         raise SynthgenError(f"{root} holds no samples to preview")
+    metas = [meta for _, meta in located]
     rng = np.random.default_rng(seed)
     chosen = sorted(rng.choice(len(metas), size=min(n, len(metas)), replace=False).tolist())
-    keys = {f"{metas[i]['index']:09d}" for i in chosen}
-    samples = _pick_samples(ds.shard_paths, keys)
+    samples = _pick_samples([located[i][0] for i in chosen], {key_of(int(metas[i]["index"])) for i in chosen})
     map_mesh, note = _load_map_mesh(mesh if mesh is not None else m["mesh"]["path"], m["mesh"]["up_axis"],
                                     m["mesh"]["sha256"])
     cfg, stats = m["config"], m["stats"]
