@@ -22,12 +22,12 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 import trimesh
+from tqdm import tqdm
 
 from synthgen.camera import blender_matrix_world
 from synthgen.dataset.codec import decode_depth_exr, decode_png
 from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.progress import Progress
 
 FORMATS = ("folder", "blearn")
 DEPTH_FORMATS = ("exr", "npy")
@@ -111,8 +111,7 @@ def export(root: str | Path, out: str | Path, fmt: str = "folder", depth_format:
     _prepare(out)
     write = _write_blearn if fmt == "blearn" else _folder_writer(depth_format)
     rows, poses, depth_max = [], [], 0.0
-    bar = Progress(len(ds), desc="export", enabled=progress)
-    try:
+    with tqdm(total=len(ds), desc="export", unit="sample", disable=not progress) as bar:
         for shard in ds.shard_paths:
             for key, members in iter_shard_members(shard):
                 meta = json.loads(members["json"])
@@ -120,9 +119,7 @@ def export(root: str | Path, out: str | Path, fmt: str = "folder", depth_format:
                 rows.append(pose_row(key, meta))
                 poses.append((int(meta["index"]), *blender_pose(meta["T_world_from_cam"])))
                 depth_max = max(depth_max, float(meta["depth_max_m"]))
-                bar.accept()
-    finally:
-        bar.close()
+                bar.update()
     if fmt == "folder":
         (out / "poses.csv").write_text("\n".join(",".join(r) for r in [list(POSE_COLUMNS), *rows]) + "\n")
         (out / "manifest.json").write_text(json.dumps(ds.manifest, indent=2, sort_keys=True) + "\n")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import re
@@ -13,7 +14,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.export import export
+from synthgen.export import export, register
 from synthgen.run import render
 from tests.conftest import DEMO_MESH
 
@@ -112,3 +113,11 @@ def test_refusals(dataset, tmp_path):
         export(dataset, tmp_path / "b", "blearn", depth_format="exr")
     with pytest.raises(SynthgenError, match="not a synthgen dataset"):
         export(tmp_path, tmp_path / "c")
+
+
+def test_export_subcommand(dataset, tmp_path):
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["export", str(dataset), "--out", str(tmp_path / "o"), "--format", "blearn", "--quiet"])
+    assert args.func(args) == 0
+    assert len(list((tmp_path / "o" / "rgb").glob("*_rgb.jpg"))) == 7 and (tmp_path / "o" / "poses.txt").is_file()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 
@@ -13,7 +14,7 @@ from matplotlib import colormaps
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.preview import DPI, ROW_IN, TOP_IN, WIDTH_IN, dry_run, preview_dataset, sample_poses
+from synthgen.preview import DPI, ROW_IN, TOP_IN, WIDTH_IN, dry_run, preview_dataset, register, sample_poses
 from synthgen.run import render
 from tests.conftest import DEMO_MESH, REPO
 
@@ -115,3 +116,12 @@ def test_dry_run_gives_the_poses_of_a_real_render(dataset, tmp_path):
 def test_preview_needs_no_torch():
     code = "import sys, synthgen.preview; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
+
+
+def test_preview_subcommand(dataset, tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["preview", str(dataset), "--png", str(tmp_path / "p.png"), "--n", "3"])
+    assert args.func(args) == 0
+    assert "3 of 10 samples shown" in capsys.readouterr().out
+    assert cv2.imread(str(tmp_path / "p.png")).shape[:2] == (round((TOP_IN + ROW_IN) * DPI), round(WIDTH_IN * DPI))
