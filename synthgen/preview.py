@@ -220,7 +220,7 @@ def _load_map_mesh(path: str | Path, up_axis: str, sha256: str | None) -> tuple[
     try:
         mesh = load_mesh(path, up_axis)
     except SynthgenError:
-        return None, f"\n(no map: mesh {path} not found, pass --mesh)"
+        return None, f"\n(no map: cannot load mesh {path}; pass --mesh)"
     if sha256 is not None and mesh.sha256 != sha256:
         return None, f"\n(no map: {path} is not the mesh this dataset was rendered from)"
     return mesh, ""
