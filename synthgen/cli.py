@@ -45,8 +45,54 @@ def _add_render(sub: Any) -> None:
     p.add_argument("--max-attempts", type=int, metavar="N", help="candidate poses per sample before giving up (1000)")
     p.add_argument("--no-precheck", dest="precheck", action="store_const", const=False,
                    help="skip the ray-cast pose check; render and discard instead (the paper's way, slow)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="Blender sessions at once: local processes, or Ray tasks with --backend ray (1)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local", help="where workers run (local)")
+    p.add_argument("--ray-address", metavar="ADDR", help="Ray cluster to join (default: start a local one)")
+    p.add_argument("--shard-index", type=int, metavar="I",
+                   help="render only shards j with j mod K == I (default: $SLURM_ARRAY_TASK_ID)")
+    p.add_argument("--num-shards", type=int, metavar="K", help="number of parts (default: $SLURM_ARRAY_TASK_COUNT)")
+    p.add_argument("--blender", metavar="PATH",
+                   help="render with this standalone Blender binary (5.x or 3.4+) instead of the bpy module")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_render)
+
+
+def _add_merge_verify(sub: Any) -> None:
+    p = sub.add_parser("merge", help="write the manifest once every part of a sharded job is done",
+                       description="Write DIR/manifest.json after all SLURM/--shard-index parts finished; "
+                                   "names the unfinished shards otherwise.")
+    p.add_argument("dir", metavar="DIR")
+    p.set_defaults(func=_cmd_merge)
+    p = sub.add_parser("verify", help="check a dataset: checksums, decoding, depth, poses",
+                       description="Check manifest, shard checksums, that every sample decodes, depth is finite "
+                                   "and positive, and poses lie within the configured ranges. Exit 1 on any problem.")
+    p.add_argument("dir", metavar="DIR")
+    p.set_defaults(func=_cmd_verify)
+
+
+def _cmd_merge(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from synthgen.run import finalize
+
+    manifest = finalize(Path(args.dir))
+    print(f"wrote {args.dir}/manifest.json: {manifest['num_samples']} samples in {len(manifest['shards'])} shards",
+          file=sys.stderr)
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from synthgen.dataset.verify import verify
+
+    problems, checked = verify(args.dir)
+    for problem in problems:
+        print(f"{args.dir}: {problem}", file=sys.stderr)
+    if problems:
+        print(f"synthgen: error: {len(problems)} problem(s) in {args.dir}", file=sys.stderr)
+        return 1
+    print(f"{args.dir}: OK, {checked} samples verified", file=sys.stderr)
+    return 0
 
 
 def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -62,12 +108,25 @@ def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 def _cmd_render(args: argparse.Namespace) -> int:
     from synthgen.config import make_config
-    from synthgen.run import render
+    from synthgen.parallel import slurm_part
+    from synthgen.run import Part, render
 
     config = make_config(_render_settings(args))
-    summary = render(config, progress=not args.quiet)
+    if args.shard_index is not None or args.num_shards is not None:
+        if args.shard_index is None or args.num_shards is None:
+            raise SynthgenError("--shard-index and --num-shards go together")
+        part = Part(args.shard_index, args.num_shards)
+    else:
+        part = Part(*(slurm_part() or (0, 1)))
+    summary = render(config, progress=not args.quiet, blender=args.blender, workers=args.workers,
+                     backend=args.backend, ray_address=args.ray_address, part=part)
     if not args.quiet:
-        print(report(summary), file=sys.stderr)
+        if summary.manifest is None:
+            print(f"part {part.index} of {part.count} done ({summary.rendered_now} frames rendered now); the "
+                  f"manifest is written when the last part finishes, or by: synthgen merge {config.out}",
+                  file=sys.stderr)
+        else:
+            print(report(summary), file=sys.stderr)
     return 0
 
 
@@ -95,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="synthgen", description="Synthetic RGB + metric depth data from photogrammetry meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     _add_render(sub)
+    _add_merge_verify(sub)
     try:
         from synthgen.train.cli import register
     except ImportError:

@@ -40,17 +40,18 @@ class Progress:
         return (f"{self.desc}: {self.done}/{self.total} accepted, {self.rejected} rejected, "
                 f"{rate:.2f} frames/s, ETA {eta}")
 
-    def accept(self, count: int = 1) -> None:
-        self.done += count
+    def report(self, accepted: int, rejected: int) -> None:
+        """Count newly accepted and newly rejected frames (from any worker)."""
+        self.rejected += rejected
+        if not accepted:
+            return
+        self.done += accepted
         if self._bar is not None:
-            self._bar.update(count)
+            self._bar.update(accepted)
             self._bar.set_postfix(rejected=self.rejected, refresh=False)
         elif self.enabled and time.monotonic() - self._last >= self.every_s:
             self._last = time.monotonic()
             print(self._line(), file=self.stream, flush=True)
-
-    def set_rejected(self, count: int) -> None:
-        self.rejected = count
 
     def close(self) -> None:
         """Finish the bar; a plain-line log gets a last line only if this run accepted frames."""

@@ -1,8 +1,11 @@
 """The main job: config -> mesh -> poses -> rendered frames -> shards -> manifest.
 
-``render(config)`` is the typed Python API behind ``synthgen render``. It is resumable: samples
-already staged or packed are kept, and since sample i depends only on (seed, i), finishing a
-job later gives the bytes an uninterrupted run would have written.
+``render(config)`` is the typed Python API behind ``synthgen render``. The unit of work is a
+shard: ``render_shards`` renders some shards in one Blender session, whichever process or
+machine runs it (``synthgen.parallel`` spreads shards over local processes or a Ray cluster;
+``Part`` selects a SLURM array task's share). It is resumable: samples already staged or packed
+are kept, and since sample i depends only on (seed, i), finishing a job later, or with another
+number of workers, gives the bytes an uninterrupted single-process run would have written.
 """
 
 from __future__ import annotations
@@ -12,15 +15,16 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from synthgen.camera import Intrinsics
+from synthgen.camera import Intrinsics, blender_camera
 from synthgen.config import RenderConfig
 from synthgen.dataset.codec import encode_depth_exr, encode_json, encode_png
 from synthgen.dataset.reader import iter_shard_meta
-from synthgen.dataset.writer import STATE_DIR, DatasetWriter, atomic_write, key_of
+from synthgen.dataset.lock import OutputLock
+from synthgen.dataset.writer import STATE_DIR, DatasetWriter, atomic_write
 from synthgen.errors import SynthgenError
 from synthgen.mesh import Mesh, load_mesh
 from synthgen.poses import Pose, draw_candidate
@@ -46,12 +50,14 @@ class Rejections:
 
 @dataclass(frozen=True)
 class RenderSummary:
+    """What a call of ``render`` did; ``manifest`` and ``stats`` are None while other parts are unfinished."""
+
     out: Path
     num_samples: int
     rendered_now: int
-    stats: dict[str, Any]
+    stats: dict[str, Any] | None
     seconds: float
-    manifest: dict[str, Any] = field(repr=False)
+    manifest: dict[str, Any] | None = field(repr=False)
 
 
 def intrinsics_of(config: RenderConfig) -> Intrinsics:
@@ -156,6 +162,19 @@ def _settings_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
     return {"settings": config.dataset_settings(), "mesh_sha256": mesh.sha256}
 
 
+def _job_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
+    """The manifest without its shards and stats: what ``finalize`` (or ``synthgen merge``) completes."""
+    intr = intrinsics_of(config)
+    return {
+        "num_samples": config.n,
+        "seed": config.seed,
+        "config": config.dataset_settings(),
+        "mesh": {"path": str(config.mesh), "sha256": mesh.sha256, "up_axis": config.up_axis,
+                 "offset": mesh.offset.tolist()},
+        "camera": {"width": intr.width, "height": intr.height, "K": intr.K.tolist()},
+    }
+
+
 def prepare_output(config: RenderConfig, mesh: Mesh) -> tuple[Path, bool]:
     """Check the output directory can take this dataset; returns (path, whether we created it).
 
@@ -184,6 +203,7 @@ def prepare_output(config: RenderConfig, mesh: Mesh) -> tuple[Path, bool]:
     try:
         (out / STATE_DIR).mkdir(parents=True, exist_ok=True)
         atomic_write(settings_file, encode_json(record))
+        atomic_write(out / STATE_DIR / "job.json", encode_json(_job_record(config, mesh)))
     except OSError as exc:
         if created:
             shutil.rmtree(out, ignore_errors=True)
@@ -191,74 +211,173 @@ def prepare_output(config: RenderConfig, mesh: Mesh) -> tuple[Path, bool]:
     return out, created
 
 
-def render(config: RenderConfig, progress: bool = True, blender: str | None = None) -> RenderSummary:
-    """Render (or finish rendering) the dataset ``config`` describes; returns what was written."""
-    t0 = time.monotonic()
+@dataclass(frozen=True)
+class Part:
+    """Task ``index`` of ``count`` in a sharded job (a SLURM array): it renders shards j = index mod count."""
+
+    index: int = 0
+    count: int = 1
+
+    def __post_init__(self) -> None:
+        if not (self.count >= 1 and 0 <= self.index < self.count):
+            raise SynthgenError(f"--shard-index must be in [0, --num-shards), got {self.index} of {self.count}")
+
+    def shards(self, num_shards: int) -> list[int]:
+        return [j for j in range(num_shards) if j % self.count == self.index]
+
+    @property
+    def lock_name(self) -> str:
+        return "lock" if self.count == 1 else f"lock.part-{self.index}-of-{self.count}"
+
+
+def scene_spec(config: RenderConfig, mesh: Mesh) -> SceneSpec:
+    blender_mesh, blender_matrix = mesh.blender_source
+    return SceneSpec(str(blender_mesh), blender_matrix, intrinsics_of(config), config.shading, config.samples,
+                     config.device, config.seed)
+
+
+def checked(config: RenderConfig) -> RenderConfig:
+    """Validated and resolved settings; fails early on a camera Blender cannot represent."""
     config.validate()
     config = config.resolved()
-    intr = intrinsics_of(config)
+    blender_camera(intrinsics_of(config))
+    return config
+
+
+Reporter = Callable[[int, int], None]  # (newly accepted, newly rejected) frames
+
+
+def _disk_error(exc: OSError, out: Path) -> SynthgenError:
+    return SynthgenError(
+        f"cannot write to {out}: {exc.strerror or exc}. The samples written so far are kept; "
+        "free some space and run the same command again to resume"
+    )
+
+
+def render_shards(config: RenderConfig, shards: Iterable[int], blender: str | None = None,
+                  reporter: Reporter | None = None, log_name: str = "blender.log") -> int:
+    """Render the missing samples of ``shards`` in one Blender session, packing each shard when complete.
+
+    Any process that sees the output directory can run this: a local worker, a Ray task, a
+    SLURM task. ``shards`` may be a lazy iterator (a work queue). Returns the frames rendered.
+    """
+    out = Path(config.out)
     mesh = load_mesh(config.mesh, config.up_axis)
-    blender_mesh, blender_matrix = mesh.blender_source
-    spec = SceneSpec(str(blender_mesh), blender_matrix, intr, config.shading, config.samples, config.device,
-                     config.seed)
-    spec.setup_request()  # fails early on a camera Blender cannot represent
-    out, created = prepare_output(config, mesh)
+    intr = intrinsics_of(config)
     writer = DatasetWriter(out, config.n, config.shard_size)
-    writer.pack_ready()
-    todo = [i for i in range(config.n) if i not in writer.done_indices()]
+    search = PoseSearch(config, mesh, RayCaster(mesh), intr)
+    report = reporter or (lambda accepted, rejected: None)
+    todo = (i for s in shards for i in writer.ranges[s] if not writer.is_staged(i))
+    rejections: dict[int, Rejections] = {}
+
+    def submit_next(session: BlenderSession | None) -> Pose | None:
+        i = next(todo, None)
+        if i is None:
+            return None
+        rejections[i] = Rejections()
+        before = search.rejected
+        pose = search.find(i, 0, rejections[i])
+        report(0, search.rejected - before)
+        if session is not None:
+            session.submit(pose)
+        return pose
+
+    first = submit_next(None)  # a hopeless mesh fails here, before Blender starts
+    if first is None:
+        return 0
     rendered = 0
     try:
-        if todo:
-            rendered = _render_indices(config, mesh, intr, spec, writer, todo, progress, blender)
-    except BaseException:
-        if created and rendered == 0 and not any(writer.staging.iterdir()):
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-    metas = [m for s in range(len(writer.ranges)) for m in iter_shard_meta(writer.shard_path(s))]
-    stats = distribution(metas)
-    manifest = writer.write_manifest({
-        "num_samples": config.n,
-        "seed": config.seed,
-        "config": config.dataset_settings(),
-        "mesh": {"path": str(config.mesh), "sha256": mesh.sha256, "up_axis": config.up_axis,
-                 "offset": mesh.offset.tolist()},
-        "camera": {"width": intr.width, "height": intr.height, "K": intr.K.tolist()},
-        "stats": stats,
-    })
-    return RenderSummary(out, config.n, rendered, stats, time.monotonic() - t0, manifest)
-
-
-def _render_indices(config: RenderConfig, mesh: Mesh, intr: Intrinsics, spec: SceneSpec, writer: DatasetWriter,
-                    todo: list[int], progress: bool, blender: str | None) -> int:
-    caster = RayCaster(mesh)
-    search = PoseSearch(config, mesh, caster, intr)
-    rejections = {i: Rejections() for i in todo}
-    queue = list(reversed(todo))
-    first = search.find(queue[-1], 0, rejections[queue[-1]])  # a hopeless mesh fails before Blender starts
-    bar = Progress(config.n, initial=config.n - len(todo), enabled=progress)
-    rendered = 0
-    state = writer.state_dir
-    try:
-        with BlenderSession(spec, state / "scratch", state / "logs" / "blender.log", blender) as session:
+        with BlenderSession(scene_spec(config, mesh), writer.state_dir / "logs" / log_name, blender) as session:
             session.submit(first)
-            queue.pop()
-            while queue or session.pending:
-                while queue and session.pending < IN_FLIGHT:
-                    i = queue.pop()
-                    session.submit(search.find(i, 0, rejections[i]))
-                    bar.set_rejected(search.rejected)
+            while session.pending:
+                while session.pending < IN_FLIGHT and submit_next(session) is not None:
+                    pass
                 pose, frame = session.receive()
                 rej = rejections[pose.index]
                 if not depth_is_valid(frame.depth):  # the pre-check missed a hole: draw this index again
                     rej.render += 1
                     search.rendered_background += 1
+                    before = search.rejected
                     session.submit(search.find(pose.index, pose.attempt + 1, rej))
-                    bar.set_rejected(search.rejected)
+                    report(0, search.rejected - before + 1)
                     continue
                 writer.stage(pose.index, encode_sample(pose, frame, intr, rej, mesh.offset))
                 writer.pack_shard_of(pose.index)
+                del rejections[pose.index]
                 rendered += 1
-                bar.accept()
-    finally:
-        bar.close()
+                report(1, 0)
+    except OSError as exc:
+        raise _disk_error(exc, out) from None
     return rendered
+
+
+def finalize(out: Path) -> dict[str, Any]:
+    """Write the manifest once every shard is packed (``synthgen merge``); else name what is missing."""
+    state = out / STATE_DIR
+    try:
+        job = json.loads((state / "job.json").read_text())
+    except FileNotFoundError:
+        raise SynthgenError(f"{out} holds no synthgen job (no {STATE_DIR}/job.json)") from None
+    writer = DatasetWriter(out, job["num_samples"], job["config"]["shard_size"])
+    writer.pack_ready()
+    missing = [s for s in range(len(writer.ranges)) if not writer.is_packed(s)]
+    if missing:
+        names = ", ".join(f"shard-{s:06d} (samples {writer.ranges[s].start}-{writer.ranges[s].stop - 1})"
+                          for s in missing[:10])
+        more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
+        raise SynthgenError(f"{len(missing)} of {len(writer.ranges)} shards are not finished yet: {names}{more}")
+    metas = [m for s in range(len(writer.ranges)) for m in iter_shard_meta(writer.shard_path(s))]
+    try:
+        return writer.write_manifest({**job, "stats": distribution(metas)})
+    except OSError as exc:
+        raise _disk_error(exc, out) from None
+
+
+def render(config: RenderConfig, progress: bool = True, blender: str | None = None, workers: int = 1,
+           backend: str = "local", ray_address: str | None = None, part: Part = Part()) -> RenderSummary:
+    """Render (or finish rendering) the dataset ``config`` describes; returns what was written.
+
+    ``workers`` Blender sessions run at once (processes here, or Ray tasks with ``backend="ray"``);
+    ``part`` restricts the job to one SLURM array task's shards. The manifest is written when the
+    last shard is done, by whichever part finishes it (or later by ``synthgen merge``).
+    """
+    from synthgen import parallel
+
+    t0 = time.monotonic()
+    if workers < 1:
+        raise SynthgenError(f"--workers must be at least 1, got {workers}")
+    if backend not in ("local", "ray"):
+        raise SynthgenError(f"--backend must be local or ray, got {backend!r}")
+    config = checked(config)
+    mesh = load_mesh(config.mesh, config.up_axis)
+    out, created = prepare_output(config, mesh)
+    lock = OutputLock(out / STATE_DIR / part.lock_name,
+                      f"{out}" + (f" (part {part.index} of {part.count})" if part.count > 1 else ""))
+    rendered = 0
+    with lock:
+        writer = DatasetWriter(out, config.n, config.shard_size)
+        try:
+            writer.pack_ready()
+        except OSError as exc:
+            raise _disk_error(exc, out) from None
+        shards = [s for s in part.shards(len(writer.ranges)) if not writer.is_packed(s)]
+        mine = sum(len(writer.ranges[s]) for s in part.shards(len(writer.ranges)))
+        left = sum(1 for s in shards for i in writer.ranges[s] if not writer.is_staged(i))
+        bar = Progress(mine, initial=mine - left, enabled=progress)
+        try:
+            if left and backend == "ray":
+                rendered = parallel.render_on_ray(config, shards, workers, blender, ray_address, bar)
+            elif left and workers > 1:
+                rendered = parallel.render_on_processes(config, shards, workers, blender, bar)
+            elif left:
+                rendered = render_shards(config, shards, blender, reporter=bar.report)
+        except BaseException:
+            if created and rendered == 0 and not any(writer.staging.iterdir()):
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        finally:
+            bar.close()
+        done = all(writer.is_packed(s) for s in range(len(writer.ranges)))
+        manifest = finalize(out) if done else None
+    return RenderSummary(out, config.n, rendered, manifest["stats"] if manifest else None,
+                         time.monotonic() - t0, manifest)

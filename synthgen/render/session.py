@@ -7,10 +7,14 @@ bpy wheel or a standalone ``blender`` binary.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -62,6 +66,17 @@ class Frame:
     depth: np.ndarray  # HxW float32 planar depth, metres (1e10 where nothing was hit)
 
 
+def die_with_parent() -> None:
+    """Linux: have the kernel kill this process when its parent dies (even by SIGKILL).
+
+    A killed job must not leave Blender or worker processes writing into the dataset behind it.
+    """
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def worker_command(blender: str | None, req_fd: int, resp_fd: int) -> list[str]:
     """How to start a worker: with this Python's bpy wheel, or with a standalone Blender binary."""
     if blender is None:
@@ -92,11 +107,12 @@ class BlenderSession:
     the next frame while Blender renders the current one.
     """
 
-    def __init__(self, spec: SceneSpec, scratch: Path, log_path: Path, blender: str | None = None) -> None:
+    def __init__(self, spec: SceneSpec, log_path: Path, blender: str | None = None) -> None:
         self.spec = spec
-        self.scratch = scratch
+        # Frames pass through local temp space, not the dataset's disk: a full dataset disk then
+        # fails in synthgen's own writes, with a clear message, rather than inside Blender.
+        self.scratch = Path(tempfile.mkdtemp(prefix="synthgen-frames-"))
         self.log_path = log_path
-        scratch.mkdir(parents=True, exist_ok=True)
         log_path.parent.mkdir(parents=True, exist_ok=True)
         req_r, self._req_w = os.pipe()
         self._resp_r, resp_w = os.pipe()
@@ -106,7 +122,7 @@ class BlenderSession:
         try:
             self._proc = subprocess.Popen(
                 worker_command(blender, req_r, resp_w), stdin=subprocess.DEVNULL, stdout=self._log,
-                stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w), env=env,
+                stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w), env=env, preexec_fn=die_with_parent,
             )
         except OSError as exc:
             raise SynthgenError(f"cannot start Blender ({blender or sys.executable}): {exc}") from None
@@ -191,6 +207,7 @@ class BlenderSession:
             self._proc.kill()
             self._proc.wait()
         self._log.close()
+        shutil.rmtree(self.scratch, ignore_errors=True)
 
     def __enter__(self) -> "BlenderSession":
         return self

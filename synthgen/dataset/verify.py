@@ -1,0 +1,80 @@
+"""``synthgen verify``: is a dataset whole, and does every sample keep the contract?"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from synthgen.dataset.reader import decode_sample, iter_shard_members, read_manifest
+from synthgen.errors import SynthgenError
+from synthgen.mesh import file_sha256
+from synthgen.poses import camera_rotation
+
+TOL = 1e-9
+
+
+def _pose_problems(meta: dict, config: dict) -> list[str]:
+    """Poses must lie in the configured ranges, and the rotation must be the one its angles give."""
+    out = []
+    lo, hi = config["altitude"]
+    if not lo - TOL <= meta["altitude_m"] <= hi + TOL:
+        out.append(f"altitude {meta['altitude_m']:.3f} m outside {lo:g}..{hi:g}")
+    for name, bound in (("tilt_x_deg", config["tilt"]), ("tilt_y_deg", config["tilt"]), ("yaw_deg", config["yaw"])):
+        if abs(meta[name]) > bound + TOL:
+            out.append(f"{name} {meta[name]:.3f} outside +-{bound:g}")
+    T = np.asarray(meta["T_world_from_cam"], dtype=np.float64)
+    R = camera_rotation(meta["tilt_x_deg"], meta["tilt_y_deg"], meta["yaw_deg"])
+    if T.shape != (4, 4) or not np.allclose(T[:3, :3], R, atol=1e-9) or not np.allclose(T[3], [0, 0, 0, 1]):
+        out.append("T_world_from_cam does not match its tilt and yaw angles")
+    return out
+
+
+def verify(root: str | Path) -> tuple[list[str], int]:
+    """Return (problems, samples checked); an unreadable manifest raises SynthgenError."""
+    root = Path(root)
+    manifest = read_manifest(root)
+    config = manifest["config"]
+    K = np.asarray(manifest["camera"]["K"])
+    W, H = manifest["camera"]["width"], manifest["camera"]["height"]
+    problems: list[str] = []
+    seen: set[int] = set()
+    for shard in manifest["shards"]:
+        path = root / shard["path"]
+        name = shard["path"]
+        if not path.is_file():
+            problems.append(f"{name}: missing")
+            continue
+        if file_sha256(path) != shard["sha256"]:
+            problems.append(f"{name}: sha256 differs from the manifest (corrupted or replaced)")
+        count = 0
+        try:
+            for key, members in iter_shard_members(path):
+                count += 1
+                try:
+                    s = decode_sample(key, members)
+                except SynthgenError as exc:
+                    problems.append(f"{name}: {exc}")
+                    continue
+                where = f"{name}: sample {key}"
+                index = s.meta.get("index")
+                if index != int(key):
+                    problems.append(f"{where}: JSON index {index} differs from its key")
+                if index in seen:
+                    problems.append(f"{where}: duplicate sample")
+                seen.add(int(key))
+                if s.rgb.shape != (H, W, 3) or s.depth.shape != (H, W):
+                    problems.append(f"{where}: size {s.rgb.shape[1]}x{s.rgb.shape[0]}, manifest says {W}x{H}")
+                if not (np.isfinite(s.depth).all() and (s.depth > 0).all()):
+                    problems.append(f"{where}: depth has non-finite or non-positive pixels")
+                if not np.allclose(s.K, K):
+                    problems.append(f"{where}: K differs from the manifest's camera")
+                problems += [f"{where}: {p}" for p in _pose_problems(s.meta, config)]
+        except SynthgenError as exc:
+            problems.append(str(exc))
+        if count != shard["num_samples"]:
+            problems.append(f"{name}: holds {count} samples, manifest says {shard['num_samples']}")
+    missing = sorted(set(range(manifest["num_samples"])) - seen)
+    if missing:
+        problems.append(f"{len(missing)} sample(s) missing, first {missing[0]:09d}")
+    return problems, len(seen)
