@@ -60,8 +60,11 @@ class PoseRow:
                    meta["tilt_y_deg"], meta["off_nadir_deg"])
 
     @classmethod
-    def from_pose(cls, pose: Pose) -> "PoseRow":
-        return cls(pose.T_world_from_cam, pose.altitude_m, pose.tilt_x_deg, pose.tilt_y_deg, pose.off_nadir_deg)
+    def from_pose(cls, pose: Pose, offset: np.ndarray) -> "PoseRow":
+        """A sampled pose is in the mesh's local frame; the map, like the samples' JSON, is in the world."""
+        T = pose.T_world_from_cam.copy()
+        T[:3, 3] += offset
+        return cls(T, pose.altitude_m, pose.tilt_x_deg, pose.tilt_y_deg, pose.off_nadir_deg)
 
 
 @dataclass(frozen=True)
@@ -79,13 +82,15 @@ class Overview:
 
 
 def terrain_map(mesh: Mesh, caster: RayCaster, cells: int = MAP_CELLS) -> tuple[np.ndarray, tuple[float, ...]]:
-    """Height of the uppermost surface on a cells x cells grid over the mesh's x/y bounds (NaN = none)."""
+    """World height of the uppermost surface on a cells x cells grid over the mesh's x/y bounds (NaN = none),
+    and the grid's world extent (the caster works in the mesh's local frame: world = local + offset)."""
     (x0, y0), (x1, y1) = mesh.bounds[:, :2]
     xs = np.linspace(x0, x1, cells)
     ys = np.linspace(y1, y0, cells)  # image rows run from +y down to -y
     X, Y = np.meshgrid(xs, ys)
     heights = caster.surface_height(np.column_stack([X.ravel(), Y.ravel()])).reshape(cells, cells)
-    return heights, (float(x0), float(x1), float(y0), float(y1))
+    ox, oy, oz = (float(v) for v in mesh.offset)
+    return heights + oz, (float(x0) + ox, float(x1) + ox, float(y0) + oy, float(y1) + oy)
 
 
 def heading_xy(T_world_from_cam: np.ndarray) -> np.ndarray:
@@ -319,7 +324,7 @@ def dry_run(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     ov = Overview(
         title=(f"dry run of {Path(config.mesh).name}: {config.n} poses {intr.width}x{intr.height}, seed {config.seed}, "
                f"acceptance {100 * result['acceptance_rate']:.1f}% of {run.candidates} candidates (no rendering)"),
-        poses=[PoseRow.from_pose(p) for p in run.poses],
+        poses=[PoseRow.from_pose(p, mesh.offset) for p in run.poses],
         depths_m=grid_depths(mesh, intr, run.poses),
         depth_label=f"ray cast, {DEPTH_GRID[0]}x{DEPTH_GRID[1]} px grid per pose",
         altitude_range=config.altitude,

@@ -91,13 +91,15 @@ def test_same_seed_same_picture_and_errors(dataset, tmp_path):
 
 def test_dry_run_gives_the_poses_of_a_real_render(dataset, tmp_path):
     ds = open_dataset(dataset)
-    run, _, _ = sample_poses(config(tmp_path / "never_written"))
+    run, mesh, _ = sample_poses(config(tmp_path / "never_written"))
     metas = {s.meta["index"]: s.meta for s in ds.iter_samples()}
     for pose in run.poses:
         meta = metas[pose.index]
         if meta["rejected"]["render"]:
             continue  # the render's post-check drew this sample again: the only expected difference
-        np.testing.assert_array_equal(pose.T_world_from_cam, np.asarray(meta["T_world_from_cam"]))
+        T_world = pose.T_world_from_cam.copy()
+        T_world[:3, 3] += mesh.offset  # poses are sampled in the mesh's local frame, written in the world's
+        np.testing.assert_array_equal(T_world, np.asarray(meta["T_world_from_cam"]))
         assert pose.altitude_m == meta["altitude_m"] and pose.attempt == meta["attempt"]
 
     png = tmp_path / "dry.png"
