@@ -22,6 +22,11 @@ def _add_render(sub: Any) -> None:
         "Render RGB + planar depth samples from random camera poses over a mesh into WebDataset shards. "
         "Flags override settings from --config; defaults are the paper's."))
     p.add_argument("--config", metavar="FILE.yaml", help="YAML file with any of the settings below")
+    p.add_argument("--camera", metavar="FILE",
+                   help="intrinsics from a Kalibr camchain or OpenCV/ROS calibration (YAML/JSON); flags win")
+    p.add_argument("--dry-run", action="store_true",
+                   help="sample poses only (no rendering): draw the pose map and histograms to --png")
+    p.add_argument("--png", metavar="FILE", help="with --dry-run: where to draw (default OUT-dryrun.png)")
     p.add_argument("--mesh", metavar="PATH", help="photogrammetry mesh (.obj, .ply)")
     p.add_argument("--n", type=int, metavar="N", help="number of samples")
     p.add_argument("--out", metavar="DIR", help="output dataset directory")
@@ -96,13 +101,18 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """Settings in rising precedence: defaults, --config, --camera (at the resolution asked), flags."""
+    from synthgen.calibration import load_camera
     from synthgen.config import FIELDS, load_yaml
 
     settings = load_yaml(args.config) if args.config else {}
-    for name in FIELDS:
-        value = getattr(args, name, None)
-        if value is not None:
-            settings[name] = tuple(value) if name == "altitude" else value
+    flags = {name: getattr(args, name) for name in FIELDS if getattr(args, name, None) is not None}
+    if "altitude" in flags:
+        flags["altitude"] = tuple(flags["altitude"])
+    if args.camera:
+        size = {**settings, **flags}
+        settings.update(load_camera(args.camera).resized(size.get("width"), size.get("height")).settings())
+    settings.update(flags)
     return settings
 
 
@@ -112,6 +122,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from synthgen.run import Part, render
 
     config = make_config(_render_settings(args))
+    if args.dry_run:
+        from synthgen.preview import dry_run, format_dry_run
+
+        print(format_dry_run(dry_run(config, args.png or f"{str(config.out).rstrip('/')}-dryrun.png")),
+              file=sys.stderr)
+        return 0
     if args.shard_index is not None or args.num_shards is not None:
         if args.shard_index is None or args.num_shards is None:
             raise SynthgenError("--shard-index and --num-shards go together")
@@ -155,6 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     _add_render(sub)
     _add_merge_verify(sub)
+    from synthgen import export, preview
+
+    preview.register(sub)
+    export.register(sub)
     try:
         from synthgen.train.cli import register
     except ImportError:

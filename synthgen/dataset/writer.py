@@ -41,11 +41,15 @@ def fsync_dir(path: Path) -> None:
 def atomic_write(path: Path, data: bytes) -> None:
     """Write via a temp file in the same directory, fsync, rename: all or nothing."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a full disk must not also keep the half-written copy
+        raise
     fsync_dir(path.parent)
 
 
@@ -121,17 +125,21 @@ class DatasetWriter:
         final = self.shard_path(shard)
         tmp = final.with_name(f".{final.name}.tmp")
         count = 0
-        with open(tmp, "wb") as raw:
-            with tarfile.open(fileobj=raw, mode="w", format=tarfile.USTAR_FORMAT) as tar:
-                for i in indices:
-                    for suffix in MEMBER_SUFFIXES:
-                        data = self._staged(i, suffix).read_bytes()
-                        info = tarfile.TarInfo(f"{key_of(i)}.{suffix}")
-                        info.size, info.mode, info.mtime = len(data), 0o644, 0
-                        tar.addfile(info, io.BytesIO(data))
-                    count += 1
-            raw.flush()
-            os.fsync(raw.fileno())
+        try:
+            with open(tmp, "wb") as raw:
+                with tarfile.open(fileobj=raw, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+                    for i in indices:
+                        for suffix in MEMBER_SUFFIXES:
+                            data = self._staged(i, suffix).read_bytes()
+                            info = tarfile.TarInfo(f"{key_of(i)}.{suffix}")
+                            info.size, info.mode, info.mtime = len(data), 0o644, 0
+                            tar.addfile(info, io.BytesIO(data))
+                        count += 1
+                raw.flush()
+                os.fsync(raw.fileno())
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         record = {"path": f"shards/{final.name}", "num_samples": count, "sha256": file_sha256(tmp)}
         atomic_write(self._record_path(shard), encode_json(record))
         os.replace(tmp, final)
