@@ -93,3 +93,60 @@ def wavy_mesh(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("wavy")
     v, f = grid_terrain(200.0, 41, wavy)
     return write_textured_obj(d / "wavy.obj", v, f, noise_texture())
+
+
+def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray, colours: np.ndarray | None = None,
+              uv: np.ndarray | None = None, texture: str | None = None, binary: bool = True) -> Path:
+    """A PLY with float64 vertices (as georeferenced exports need), optional uchar colours and s/t UVs."""
+    props = [("x", "f8", "double"), ("y", "f8", "double"), ("z", "f8", "double")]
+    if uv is not None:
+        props += [("s", "f4", "float"), ("t", "f4", "float")]
+    if colours is not None:
+        props += [("red", "u1", "uchar"), ("green", "u1", "uchar"), ("blue", "u1", "uchar")]
+    header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0"]
+    header += [f"comment TextureFile {texture}"] if texture else []
+    header += [f"element vertex {len(vertices)}"] + [f"property {t} {n}" for n, _, t in props]
+    header += [f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
+    rows = np.zeros(len(vertices), dtype=[(n, "<" + d) for n, d, _ in props])
+    rows["x"], rows["y"], rows["z"] = vertices.T
+    if uv is not None:
+        rows["s"], rows["t"] = uv.T
+    if colours is not None:
+        rows["red"], rows["green"], rows["blue"] = colours.T
+    with open(path, "wb") as f:
+        f.write(("\n".join(header) + "\n").encode())
+        if binary:
+            f.write(rows.tobytes())
+            tri = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
+            tri["n"], tri["i"] = 3, faces
+            f.write(tri.tobytes())
+        else:
+            f.write("".join(" ".join(repr(x.item()) for x in r) + "\n" for r in rows).encode())
+            f.write("".join(f"3 {a} {b} {c}\n" for a, b, c in faces).encode())
+    return path
+
+
+def write_glb(path: Path, vertices_gltf: np.ndarray, faces: np.ndarray, translation=(0.0, 0.0, 0.0)) -> Path:
+    """A one-node GLB: float32 positions (Y-up, glTF's own frame) under a float64 node translation."""
+    import json
+    import struct
+
+    pos = np.ascontiguousarray(vertices_gltf, dtype="<f4")
+    idx = np.ascontiguousarray(faces, dtype="<u4").ravel()
+    blob = idx.tobytes() + pos.tobytes()
+    doc = {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "translation": [float(t) for t in translation]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0}]}],
+        "buffers": [{"byteLength": len(blob)}],
+        "bufferViews": [{"buffer": 0, "byteLength": idx.nbytes, "target": 34963},
+                        {"buffer": 0, "byteOffset": idx.nbytes, "byteLength": pos.nbytes, "target": 34962}],
+        "accessors": [{"bufferView": 0, "componentType": 5125, "count": idx.size, "type": "SCALAR"},
+                      {"bufferView": 1, "componentType": 5126, "count": len(pos), "type": "VEC3",
+                       "min": pos.min(0).tolist(), "max": pos.max(0).tolist()}],
+    }
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(blob), 0x004E4942) + blob
+    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
+    return path

@@ -7,12 +7,16 @@ library. It receives plain numbers (no synthgen objects) as JSON lines on one pi
 on another; Blender's own output stays on stdout/stderr, which the host sends to a log file.
 
 Requests: {"op": "setup", ...scene...}, then {"op": "render", "matrix_world", "sun", "path"},
-then {"op": "quit"}. Every request gets one answer: {"ok": true, ...} or {"ok": false, "error"}.
+then {"op": "quit"}; or {"op": "export_triangles", "mesh", "out"} (the host's triangles of a file
+only Blender reads). Every request gets one answer: {"ok": true, ...} or {"ok": false, "error"}.
+The setup answer's "warnings" lists what the user should hear about (textures that would not load).
 """
 
+import array
 import json
 import math
 import os
+import struct
 import sys
 import traceback
 import warnings
@@ -28,7 +32,20 @@ def _reset_scene():
     return bpy.context.scene
 
 
-def _import_mesh(path, world_from_file):
+GREY = (0.5, 0.5, 0.5, 1.0)  # what a missing texture or material shows (Blender would show pink)
+
+
+def _append_blend(path):
+    """Append a .blend's renderable mesh objects (and the empties they hang from) to the scene."""
+    with bpy.data.libraries.load(path, link=False) as (src, dst):
+        dst.objects = list(src.objects)
+    for obj in dst.objects:
+        if obj is not None and obj.type in ("MESH", "EMPTY") and not obj.hide_render:
+            bpy.context.scene.collection.objects.link(obj)
+
+
+def _import_file(path):
+    """Import with the format's importer; returns (every new object, the new mesh objects)."""
     before = set(bpy.data.objects)
     ext = os.path.splitext(path)[1].lower()
     if ext == ".obj":
@@ -38,36 +55,135 @@ def _import_mesh(path, world_from_file):
             bpy.ops.wm.ply_import(filepath=path, forward_axis="Y", up_axis="Z")
         else:
             bpy.ops.import_mesh.ply(filepath=path)
+    elif ext in (".glb", ".gltf"):
+        bpy.ops.import_scene.gltf(filepath=path)  # converts glTF's Y-up to Z-up itself
+    elif ext == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=path)
+    elif ext == ".blend":
+        _append_blend(path)
     else:
         raise ValueError("unsupported mesh format: " + ext)
-    objects = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
-    if not objects:
+    new = [o for o in bpy.data.objects if o not in before and o.name in bpy.context.scene.objects]
+    meshes = [o for o in new if o.type == "MESH"]
+    if not meshes:
         raise ValueError("no mesh objects imported from " + path)
+    return new, meshes
+
+
+def _ply_texture_files(path):
+    """``comment TextureFile NAME`` lines of a PLY header, as paths next to the file."""
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    names = []
+    for line in head[:head.find(b"end_header")].decode("ascii", "replace").splitlines():
+        t = line.split(None, 2)
+        if len(t) == 3 and t[0] == "comment" and t[1].lower() == "texturefile":
+            names.append(os.path.join(os.path.dirname(path), t[2].strip()))
+    return names
+
+
+def _add_ply_texture(meshes, path, notes):
+    """PLY importers ignore TextureFile: give UV-mapped meshes a material showing that image."""
+    files = _ply_texture_files(path)
+    if not files:
+        return
+    try:
+        image = bpy.data.images.load(files[0], check_existing=True)
+    except RuntimeError:
+        notes.append("texture %r could not be loaded; shown neutral grey" % files[0])
+        return
+    material = bpy.data.materials.new("synthgen_ply_texture")
+    material.use_nodes = True
+    nt = material.node_tree
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    for obj in meshes:
+        if obj.data.uv_layers and not obj.data.materials:
+            obj.data.materials.append(material)
+
+
+def _import_mesh(path, world_from_file, notes):
+    """Import the mesh file and move it into the local frame; returns its mesh objects."""
+    new, meshes = _import_file(path)
     M = mathutils.Matrix(world_from_file)
-    for obj in objects:
-        obj.matrix_world = M @ obj.matrix_world
-    return objects
+    for obj in new:
+        if obj.parent is None or obj.parent not in new:  # children follow their parents
+            obj.matrix_world = M @ obj.matrix_world
+    if path.lower().endswith(".ply"):
+        _add_ply_texture(meshes, path, notes)
+    bpy.context.view_layer.update()
+    return meshes
 
 
-def _texture_source(material):
-    """The node that gave the material its colour (an image texture), or None."""
-    if not material.use_nodes:
-        return None
-    for node in material.node_tree.nodes:
-        if node.type == "TEX_IMAGE" and node.image is not None:
+def _upstream_image(socket, seen=None):
+    """The image texture node feeding ``socket``, through any number of mix/multiply nodes."""
+    seen = seen if seen is not None else set()
+    for link in socket.links:
+        node = link.from_node
+        if node.name in seen:
+            continue
+        seen.add(node.name)
+        if node.type == "TEX_IMAGE":
             return node
+        for inp in node.inputs:
+            found = _upstream_image(inp, seen)
+            if found is not None:
+                return found
     return None
 
 
-def _make_baked(material, has_vertex_colors):
-    """Texture as emission: the rendered pixel is the texture's (already lit) colour."""
+def _principled(material):
+    return next((n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+
+
+def _texture_source(material):
+    """The image node that gives the material its colour: the one feeding Base Color, else any."""
+    if not material.use_nodes:
+        return None
+    bsdf = _principled(material)
+    if bsdf is not None:
+        found = _upstream_image(bsdf.inputs["Base Color"])
+        if found is not None:
+            return found
+    return next((n for n in material.node_tree.nodes if n.type == "TEX_IMAGE"), None)
+
+
+def _loaded(image):
+    return image is not None and image.size[0] > 0  # a missing or undecodable file has size 0
+
+
+def _relocate(image, folder):
+    """Exports made elsewhere name textures by paths of that machine: try the bare name in ``folder``."""
+    if image is None or image.packed_file is not None:
+        return
+    candidate = os.path.join(folder, os.path.basename(image.filepath.replace("\\", "/")))
+    if os.path.isfile(candidate):
+        image.filepath = candidate
+        image.reload()
+
+
+def _colour_of(material, folder, notes):
+    """(image node or None, base colour) with a texture Blender could not load replaced by grey."""
     material.use_nodes = True
-    nt = material.node_tree
     tex = _texture_source(material)
-    base = None
-    for node in nt.nodes:
-        if node.type == "BSDF_PRINCIPLED":
-            base = tuple(node.inputs["Base Color"].default_value)
+    bsdf = _principled(material)
+    base = tuple(bsdf.inputs["Base Color"].default_value) if bsdf is not None else GREY
+    if tex is not None and not _loaded(tex.image):
+        _relocate(tex.image, folder)
+    if tex is not None and not _loaded(tex.image):
+        name = bpy.path.abspath(tex.image.filepath) if tex.image is not None else "(none)"
+        notes.append("material %r: texture %r could not be loaded; shown neutral grey" % (material.name, name))
+        material.node_tree.nodes.remove(tex)
+        tex, base = None, GREY
+    return tex, base
+
+
+def _make_baked(material, vertex_colors, folder, notes):
+    """Texture as emission: the rendered pixel is the texture's (already lit) colour."""
+    tex, base = _colour_of(material, folder, notes)
+    nt = material.node_tree
     keep = tex.name if tex is not None else None
     for node in list(nt.nodes):
         if node.name != keep:
@@ -78,37 +194,93 @@ def _make_baked(material, has_vertex_colors):
     if tex is not None:
         tex.interpolation = "Linear"
         nt.links.new(tex.outputs["Color"], emit.inputs["Color"])
-    elif has_vertex_colors:
+    elif vertex_colors:
         attr = nt.nodes.new("ShaderNodeVertexColor")
+        attr.layer_name = vertex_colors
         nt.links.new(attr.outputs["Color"], emit.inputs["Color"])
-    elif base is not None:
+    else:
         emit.inputs["Color"].default_value = base
     nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
 
 
-def _make_lit(material, has_vertex_colors):
+def _make_lit(material, vertex_colors, folder, notes):
     """Keep the importer's Principled BSDF; feed vertex colours in where there is no texture."""
-    material.use_nodes = True
-    nt = material.node_tree
-    if _texture_source(material) is None and has_vertex_colors:
-        for node in nt.nodes:
-            if node.type == "BSDF_PRINCIPLED":
-                attr = nt.nodes.new("ShaderNodeVertexColor")
-                nt.links.new(attr.outputs["Color"], node.inputs["Base Color"])
+    tex, base = _colour_of(material, folder, notes)
+    bsdf = _principled(material)
+    if bsdf is None or tex is not None:
+        return
+    colour = bsdf.inputs["Base Color"]
+    for link in list(colour.links):
+        material.node_tree.links.remove(link)
+    colour.default_value = base
+    if vertex_colors:
+        attr = material.node_tree.nodes.new("ShaderNodeVertexColor")
+        attr.layer_name = vertex_colors
+        material.node_tree.links.new(attr.outputs["Color"], colour)
 
 
-def _setup_materials(objects, shading):
+def _vertex_colors(mesh):
+    """Name of the mesh's colour attribute (PLY: 'Col'), or '' when it has none."""
+    attrs = getattr(mesh, "color_attributes", None)
+    if not attrs:
+        return ""
+    index = getattr(attrs, "render_color_index", 0)
+    return attrs[index if 0 <= index < len(attrs) else 0].name
+
+
+def _setup_materials(objects, shading, folder):
+    """Turn every material into what the shading mode needs; returns warnings for the user.
+
+    ``folder`` (the mesh file's) is where a texture Blender cannot find is looked for by name."""
     make = _make_baked if shading == "baked" else _make_lit
     done = set()
+    notes = []
     for obj in objects:
         mesh = obj.data
-        has_vc = bool(getattr(mesh, "color_attributes", None) and len(mesh.color_attributes))
         if not mesh.materials:
-            mesh.materials.append(bpy.data.materials.new("synthgen_default"))
+            default = bpy.data.materials.new("synthgen_default")
+            default.use_nodes = True
+            mesh.materials.append(default)
         for mat in mesh.materials:
             if mat is not None and mat.name not in done:
-                make(mat, has_vc)
+                make(mat, _vertex_colors(mesh), folder, notes)
                 done.add(mat.name)
+    return notes
+
+
+def _write_npy(path, values, dtype, columns):
+    """A .npy file from an ``array.array`` (the worker has no numpy guarantee)."""
+    header = "{'descr': '%s%s', 'fortran_order': False, 'shape': (%d, %d), }" % (
+        "<" if sys.byteorder == "little" else ">", dtype, len(values) // columns, columns)
+    header += " " * (-(11 + len(header)) % 64) + "\n"
+    with open(path, "wb") as f:
+        f.write(b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header.encode("latin1"))
+        values.tofile(f)
+
+
+def export_triangles(req):
+    """Import a file as for rendering and write its evaluated triangles (Blender's world) as .npy."""
+    _reset_scene()
+    meshes = _import_mesh(req["mesh"], [[1.0 if i == j else 0.0 for j in range(4)] for i in range(4)], [])
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    vertices, triangles = array.array("f"), array.array("i")
+    for obj in meshes:
+        evaluated = obj.evaluated_get(depsgraph)
+        mesh = evaluated.to_mesh()
+        mesh.transform(evaluated.matrix_world)
+        mesh.calc_loop_triangles()
+        co = array.array("f", [0.0]) * (3 * len(mesh.vertices))
+        mesh.vertices.foreach_get("co", co)
+        tri = array.array("i", [0]) * (3 * len(mesh.loop_triangles))
+        mesh.loop_triangles.foreach_get("vertices", tri)
+        base = len(vertices) // 3
+        triangles.extend(tri if base == 0 else array.array("i", (i + base for i in tri)))
+        vertices.extend(co)
+        evaluated.to_mesh_clear()
+    out = {"vertices": os.path.join(req["out"], "vertices.npy"), "faces": os.path.join(req["out"], "faces.npy")}
+    _write_npy(out["vertices"], vertices, "f4", 3)
+    _write_npy(out["faces"], triangles, "i4", 3)
+    return out
 
 
 def _setup_device(scene, device):
@@ -211,8 +383,9 @@ class Session:
 
     def setup(self, req):
         scene = _reset_scene()
-        objects = _import_mesh(req["mesh"], req["world_from_file"])
-        _setup_materials(objects, req["shading"])
+        notes = []
+        objects = _import_mesh(req["mesh"], req["world_from_file"], notes)
+        notes += _setup_materials(objects, req["shading"], os.path.dirname(req["mesh"]))
         _setup_render(scene, req)
         _setup_world(scene, req["shading"])
         self.camera = _setup_camera(scene, req)
@@ -220,7 +393,7 @@ class Session:
         self.scene = scene
         used = _setup_device(scene, req["device"])
         return {"blender": bpy.app.version_string, "device": used,
-                "triangles": sum(len(o.data.polygons) for o in objects)}
+                "triangles": sum(len(o.data.polygons) for o in objects), "warnings": notes}
 
     def render(self, req):
         self.camera.matrix_world = mathutils.Matrix(req["matrix_world"])
@@ -251,7 +424,8 @@ def main():
         if op == "quit":
             break
         try:
-            result = session.setup(req) if op == "setup" else session.render(req)
+            ops = {"setup": session.setup, "render": session.render, "export_triangles": export_triangles}
+            result = ops[op](req)
             result["ok"] = True
         except Exception as exc:
             traceback.print_exc()
