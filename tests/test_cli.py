@@ -58,7 +58,7 @@ def test_bad_mesh_files(tmp_path, faceless_obj):
     cases = [
         (tmp_path / "missing.obj", "does not exist"),
         (empty, "is empty"),
-        (garbage, "cannot read mesh file"),
+        (garbage, "is not a PLY file"),
         (faceless_obj, "has no faces"),
         (nan_obj, "non-finite"),
         (tmp_path / "mesh.xyz", "does not exist"),
