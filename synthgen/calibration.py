@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from synthgen.camera import Intrinsics
 from synthgen.errors import SynthgenError
 
 OPENCV_MATRIX_KEYS = ("camera_matrix", "cameraMatrix", "K")
@@ -29,20 +30,10 @@ KALIBR_CAMERA = re.compile(r"cam\d+")
 
 
 @dataclass(frozen=True)
-class CameraCalibration:
+class CameraCalibration(Intrinsics):
     """Pinhole intrinsics in pixels at a resolution, and where they came from."""
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
     source: str  # e.g. "kalibr cam0 of calib.yaml"
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def resized(self, width: int | None = None, height: int | None = None) -> "CameraCalibration":
         """The same camera imaged at another resolution (binning / downscaling), K scaled to match.

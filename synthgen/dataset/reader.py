@@ -115,17 +115,22 @@ class Dataset:
     def shard_paths(self) -> list[Path]:
         return [self.root / s["path"] for s in self.manifest["shards"]]
 
+    def checked(self, sample: Sample, where: str) -> Sample:
+        """The sample, if its images have the manifest camera's size."""
+        size = (self.height, self.width)
+        if sample.rgb.shape[:2] != size or sample.depth.shape != size:
+            raise SynthgenError(
+                f"{where}sample {sample.key} is {sample.rgb.shape[1]}x{sample.rgb.shape[0]}, "
+                f"manifest says {self.width}x{self.height}"
+            )
+        return sample
+
     def iter_samples(self) -> Iterator[Sample]:
         """Decode every sample in index order, checking its size against the manifest's camera."""
         for shard in self.shard_paths:
             for key, members in iter_shard_members(shard):
-                sample = decode_sample(key, members, where=f"{shard.name}: ")
-                if sample.rgb.shape[:2] != (self.height, self.width) or sample.depth.shape != (self.height, self.width):
-                    raise SynthgenError(
-                        f"{shard.name}: sample {key} is {sample.rgb.shape[1]}x{sample.rgb.shape[0]}, "
-                        f"manifest says {self.width}x{self.height}"
-                    )
-                yield sample
+                where = f"{shard.name}: "
+                yield self.checked(decode_sample(key, members, where=where), where)
 
 
 def open_dataset(root: str | Path) -> Dataset:

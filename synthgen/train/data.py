@@ -73,13 +73,8 @@ class ShardSource:
             for suffix, (offset, size) in members.items():
                 f.seek(offset)
                 data[suffix] = f.read(size)
-        sample = decode_sample(key, data, where=f"{path.name}: ")
-        size = (self.dataset.height, self.dataset.width)
-        if sample.rgb.shape[:2] != size or sample.depth.shape != size:
-            raise SynthgenError(
-                f"{path.name}: sample {key} is {sample.rgb.shape[1]}x{sample.rgb.shape[0]}, "
-                f"manifest says {self.dataset.width}x{self.dataset.height}"
-            )
+        where = f"{path.name}: "
+        sample = self.dataset.checked(decode_sample(key, data, where=where), where)
         return RawSample(sample.rgb, sample.depth, None)
 
 
