@@ -7,7 +7,7 @@ manifest is enough to reproduce the dataset and to refuse mixing two different o
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 

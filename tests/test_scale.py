@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -17,7 +16,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.lock import OutputLock
 from synthgen.dataset.reader import open_dataset
-from synthgen.run import Part, render
+from synthgen.run import render
 from tests.conftest import DEMO_MESH, REPO, run_cli
 
 ARGS = ["--mesh", str(DEMO_MESH), "--n", "12", "--shard-size", "3", "--width", "64", "--height", "48",
