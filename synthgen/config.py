@@ -54,11 +54,14 @@ class RenderConfig:
     def resolved(self) -> "RenderConfig":
         """The same settings with the camera's defaults filled in (what the manifest records)."""
         w, h = self.width, self.height
+        # The paper's lens across the image width; square pixels, so other aspect ratios keep its
+        # horizontal field of view (at 640 x 480 fx = fy = 533.84 px, matching its 4:3 sensor).
+        fx = float(self.fx if self.fx is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[0] * w)
         return dataclasses.replace(
             self,
             altitude=(float(self.altitude[0]), float(self.altitude[1])),
-            fx=float(self.fx if self.fx is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[0] * w),
-            fy=float(self.fy if self.fy is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[1] * h),
+            fx=fx,
+            fy=float(self.fy if self.fy is not None else fx),
             cx=float(self.cx if self.cx is not None else (w - 1) / 2.0),
             cy=float(self.cy if self.cy is not None else (h - 1) / 2.0),
         )
