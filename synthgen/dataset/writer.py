@@ -81,9 +81,6 @@ class DatasetWriter:
     def is_staged(self, index: int) -> bool:
         return self._staged(index, "json").exists()
 
-    def staged_meta(self, index: int) -> dict[str, Any]:
-        return json.loads(self._staged(index, "json").read_bytes())
-
     # -- shards ----------------------------------------------------------------------------------
     def shard_path(self, shard: int) -> Path:
         return self.shards_dir / shard_name(shard)
@@ -93,15 +90,6 @@ class DatasetWriter:
 
     def is_packed(self, shard: int) -> bool:
         return self.shard_path(shard).exists() and self._record_path(shard).exists()
-
-    def done_indices(self) -> set[int]:
-        done: set[int] = set()
-        for s, r in enumerate(self.ranges):
-            if self.is_packed(s):
-                done.update(r)
-            else:
-                done.update(i for i in r if self.is_staged(i))
-        return done
 
     def pack_ready(self) -> list[int]:
         """Pack every shard whose samples are all staged; returns the shards packed now."""

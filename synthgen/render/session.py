@@ -17,7 +17,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -180,14 +180,6 @@ class BlenderSession:
             return pose, decode_frame(path)
         finally:
             path.unlink(missing_ok=True)
-
-    def render_all(self, poses: Sequence[Pose]) -> list[Frame]:
-        """Render poses in order (a convenience for tests and small jobs)."""
-        frames = []
-        for pose in poses:
-            self.submit(pose)
-            frames.append(self.receive()[1])
-        return frames
 
     def close(self) -> None:
         if self._proc.poll() is None:
