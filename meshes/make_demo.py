@@ -14,16 +14,16 @@ import numpy as np
 
 SIZE_M = 600.0
 GRID = 141  # vertices per side
-TEXTURE_PX = 1024
+TEXTURE_PX = 2048
 HERE = Path(__file__).resolve().parent
 
 
 def value_noise(shape: tuple[int, int], cells: int, rng: np.random.Generator) -> np.ndarray:
-    """Smooth noise in [0, 1]: a random lattice of cells x cells, bicubically upsampled."""
-    lattice = rng.random((cells + 3, cells + 3)).astype(np.float32)
-    big = cv2.resize(lattice, (shape[1] + shape[1] // cells * 3, shape[0] + shape[0] // cells * 3),
-                     interpolation=cv2.INTER_CUBIC)
-    return big[: shape[0], : shape[1]]
+    """Smooth isotropic noise in about [0, 1]: a random lattice of cells x cells, upsampled and blurred."""
+    lattice = rng.random((cells, cells)).astype(np.float32)
+    big = cv2.resize(lattice, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+    sigma = 0.5 * shape[0] / cells
+    return cv2.GaussianBlur(big, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REFLECT)
 
 
 def fbm(shape: tuple[int, int], rng: np.random.Generator, octaves: int = 6, base: int = 3) -> np.ndarray:
@@ -43,24 +43,27 @@ def heightfield(rng: np.random.Generator) -> np.ndarray:
 
 
 def texture(height: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Colour by height and slope, with hillshading and fine detail, so corners and texture exist."""
-    h = cv2.resize(height.astype(np.float32), (TEXTURE_PX, TEXTURE_PX), interpolation=cv2.INTER_CUBIC)
+    """Colour by height and slope, with hillshading, fields and fine detail, so texture and corners exist."""
+    h = cv2.resize(height.astype(np.float32), (TEXTURE_PX, TEXTURE_PX), interpolation=cv2.INTER_LINEAR)
+    h = cv2.GaussianBlur(h, (0, 0), sigmaX=TEXTURE_PX / GRID)  # no facets from the coarse grid
     gy, gx = np.gradient(h, SIZE_M / TEXTURE_PX)
     slope = np.sqrt(gx**2 + gy**2)
     t = (h - h.min()) / (h.max() - h.min())
-    grass, rock, snow = np.array([70, 110, 50.0]), np.array([120, 110, 100.0]), np.array([235, 238, 242.0])
+    fields = value_noise((TEXTURE_PX, TEXTURE_PX), 24, rng)[..., None]
+    grass = np.where(fields > 0.5, [70, 110, 50.0], [110, 120, 60.0])  # two crops, sharp field edges
+    rock, snow = np.array([120, 110, 100.0]), np.array([235, 238, 242.0])
     w_rock = np.clip(slope * 2.0, 0, 1)[..., None]
     w_snow = np.clip((t - 0.75) * 6.0, 0, 1)[..., None]
     rgb = grass * (1 - w_rock) + rock * w_rock
     rgb = rgb * (1 - w_snow) + snow * w_snow
     shade = np.clip(0.75 + 0.6 * (-gx - gy) / np.sqrt(2.0), 0.35, 1.25)[..., None]  # sun from the north-west
-    detail = 0.75 + 0.5 * fbm((TEXTURE_PX, TEXTURE_PX), rng, octaves=5, base=32)[..., None]
+    detail = 0.6 + 0.8 * fbm((TEXTURE_PX, TEXTURE_PX), rng, octaves=6, base=32)[..., None]
     rgb = np.clip(rgb * shade * detail, 0, 255).astype(np.uint8)
-    for _ in range(40):  # short tracks and boulders: corners for the synthetic radar
+    for _ in range(150):  # tracks and boulders: corners for the synthetic radar
         x0, y0 = rng.integers(0, TEXTURE_PX, 2)
-        dx, dy = rng.integers(-60, 61, 2)
-        cv2.line(rgb, (int(x0), int(y0)), (int(x0 + dx), int(y0 + dy)), (150, 130, 95), 2)
-        cv2.circle(rgb, (int(x0 - dy), int(y0 + dx)), int(rng.integers(2, 6)), (90, 85, 80), -1)
+        dx, dy = rng.integers(-120, 121, 2)
+        cv2.line(rgb, (int(x0), int(y0)), (int(x0 + dx), int(y0 + dy)), (150, 130, 95), 3)
+        cv2.circle(rgb, (int(x0 - dy), int(y0 + dx)), int(rng.integers(3, 9)), (90, 85, 80), -1)
     return rgb
 
 
