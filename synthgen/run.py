@@ -27,6 +27,8 @@ from synthgen.dataset.lock import OutputLock
 from synthgen.dataset.writer import STATE_DIR, DatasetWriter, atomic_write
 from synthgen.errors import SynthgenError
 from synthgen.mesh import Mesh, load_mesh
+from synthgen.meshio import warn_all
+from synthgen.meshio.proxy import proxy
 from synthgen.poses import Pose, draw_candidate
 from synthgen.progress import Progress
 from synthgen.render.session import BlenderSession, Frame, SceneSpec
@@ -170,7 +172,7 @@ def _job_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
         "seed": config.seed,
         "config": config.dataset_settings(),
         "mesh": {"path": str(config.mesh), "sha256": mesh.sha256, "up_axis": config.up_axis,
-                 "offset": mesh.offset.tolist()},
+                 "offset": mesh.offset.tolist(), "georef": mesh.georef},
         "camera": {"width": intr.width, "height": intr.height, "K": intr.K.tolist()},
     }
 
@@ -255,14 +257,17 @@ def _disk_error(exc: OSError, out: Path) -> SynthgenError:
 
 
 def render_shards(config: RenderConfig, shards: Iterable[int], blender: str | None = None,
-                  reporter: Reporter | None = None, log_name: str = "blender.log") -> int:
+                  reporter: Reporter | None = None, log_name: str = "blender.log", mesh: Mesh | None = None) -> int:
     """Render the missing samples of ``shards`` in one Blender session, packing each shard when complete.
 
     Any process that sees the output directory can run this: a local worker, a Ray task, a
-    SLURM task. ``shards`` may be a lazy iterator (a work queue). Returns the frames rendered.
+    SLURM task. ``shards`` may be a lazy iterator (a work queue); ``mesh`` saves loading it again
+    in the process that already has it. Returns the frames rendered.
     """
     out = Path(config.out)
-    mesh = load_mesh(config.mesh, config.up_axis)
+    # Pose checks run on the cached decimated proxy of a large mesh (the full-resolution triangles
+    # are only Blender's); the rendered depth check stays authoritative.
+    mesh = proxy(mesh or load_mesh(config.mesh, config.up_axis))
     intr = intrinsics_of(config)
     writer = DatasetWriter(out, config.n, config.shard_size)
     search = PoseSearch(config, mesh, RayCaster(mesh), intr)
@@ -288,6 +293,7 @@ def render_shards(config: RenderConfig, shards: Iterable[int], blender: str | No
     rendered = 0
     try:
         with BlenderSession(scene_spec(config, mesh), writer.state_dir / "logs" / log_name, blender) as session:
+            warn_all(session.info.get("warnings", []))
             session.submit(first)
             while session.pending:
                 while session.pending < IN_FLIGHT and submit_next(session) is not None:
@@ -351,6 +357,9 @@ def render(config: RenderConfig, progress: bool = True, blender: str | None = No
     config = checked(config)
     mesh = load_mesh(config.mesh, config.up_axis)
     out, created = prepare_output(config, mesh)
+    in_process = backend == "local" and workers == 1
+    own_mesh = mesh if in_process else None  # other processes load their own: don't hold a copy here
+    del mesh
     lock = OutputLock(out / STATE_DIR / part.lock_name,
                       f"{out}" + (f" (part {part.index} of {part.count})" if part.count > 1 else ""))
     rendered = 0
@@ -367,10 +376,10 @@ def render(config: RenderConfig, progress: bool = True, blender: str | None = No
         try:
             if left and backend == "ray":
                 rendered = parallel.render_on_ray(config, shards, workers, blender, ray_address, bar)
-            elif left and workers > 1:
+            elif left and not in_process:
                 rendered = parallel.render_on_processes(config, shards, workers, blender, bar)
             elif left:
-                rendered = render_shards(config, shards, blender, reporter=bar.report)
+                rendered = render_shards(config, shards, blender, reporter=bar.report, mesh=own_mesh)
         except BaseException:
             if created and rendered == 0 and not any(writer.staging.iterdir()):
                 shutil.rmtree(out, ignore_errors=True)

@@ -24,8 +24,8 @@ ARGS = ["--mesh", str(DEMO_MESH), "--n", "12", "--shard-size", "3", "--width", "
 DEBIAN_BLENDER = shutil.which("blender")
 
 
-def config(out: Path) -> RenderConfig:
-    return RenderConfig(mesh=str(DEMO_MESH), n=12, out=str(out), shard_size=3, width=64, height=48, device="cpu")
+def config(out: Path, n: int = 12) -> RenderConfig:
+    return RenderConfig(mesh=str(DEMO_MESH), n=n, out=str(out), shard_size=3, width=64, height=48, device="cpu")
 
 
 def dataset_bytes(out: Path) -> dict[str, bytes]:
@@ -50,10 +50,13 @@ def test_two_workers_equal_one_process(clean_run, tmp_path):
         "blender-worker0.log", "blender-worker1.log"]
 
 
-def test_sigkill_during_two_worker_run_then_resume(clean_run, tmp_path):
+def test_sigkill_during_two_worker_run_then_resume(tmp_path):
+    # 60 samples: long enough that the kill lands mid-job even on a loaded machine.
+    reference = tmp_path / "reference"
+    render(config(reference, n=60), progress=False)
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "synthgen.cli", "render", *ARGS, "--out", str(out),
-                             "--workers", "2", "--quiet"], cwd=REPO, stderr=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "synthgen.cli", "render", *ARGS, "--n", "60", "--out",
+                             str(out), "--workers", "2", "--quiet"], cwd=REPO, stderr=subprocess.PIPE,
                             start_new_session=True)
     staging = out / ".synthgen" / "staging"
     deadline = time.monotonic() + 120
@@ -67,9 +70,9 @@ def test_sigkill_during_two_worker_run_then_resume(clean_run, tmp_path):
     time.sleep(1.0)
     leftover = subprocess.run(["pgrep", "-f", f"synthgen-frames|{out}"], capture_output=True, text=True)
     assert leftover.stdout.strip() == "", "orphaned worker processes keep running"
-    result = run_cli("render", *ARGS, "--out", str(out), "--workers", "2")
+    result = run_cli("render", *ARGS, "--n", "60", "--out", str(out), "--workers", "2")
     assert result.returncode == 0, result.stderr
-    assert dataset_bytes(out) == clean_run
+    assert dataset_bytes(out) == dataset_bytes(reference)
 
 
 def test_ray_backend_equals_one_process(clean_run, tmp_path):
