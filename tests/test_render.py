@@ -169,3 +169,31 @@ def test_rerun_resumes_and_refuses_other_settings(wavy_mesh, tmp_path):
     with pytest.raises(SynthgenError, match="other settings .*tilt"):
         render(small(wavy_mesh, out, n=4, shard_size=2, tilt=10.0), progress=False)
     assert json.loads((out / "manifest.json").read_text())["config"]["tilt"] == 22.5
+
+
+@pytest.mark.parametrize("shading", ["baked", "lit"])
+def test_scene_template_and_code_built_scene_render_alike(wavy_mesh, tmp_path, shading):
+    """blend_scenes/synthgen_template.blend is the scene the worker builds when it cannot read it."""
+    import dataclasses
+
+    from synthgen.mesh import load_mesh
+    from synthgen.run import PoseSearch, Rejections, intrinsics_of, scene_spec
+    from synthgen.render.session import TEMPLATE, BlenderSession
+    from synthgen.visibility import RayCaster
+
+    assert TEMPLATE.is_file()
+    config = small(wavy_mesh, tmp_path, shading=shading, samples=2, altitude=(10.0, 30.0)).resolved()
+    mesh = load_mesh(wavy_mesh)
+    search = PoseSearch(config, mesh, RayCaster(mesh), intrinsics_of(config))
+    poses = [search.find(i, 0, Rejections()) for i in range(2)]
+    frames = {}
+    for template in (TEMPLATE, None):
+        spec = dataclasses.replace(scene_spec(config, mesh), template=template)
+        with BlenderSession(spec, tmp_path / "log.txt") as session:
+            assert session.info["template"] is (template is not None)
+            for pose in poses:
+                session.submit(pose)
+            frames[template] = [session.receive()[1] for _ in poses]
+    for a, b in zip(frames[TEMPLATE], frames[None]):
+        np.testing.assert_array_equal(a.depth, b.depth)
+        np.testing.assert_array_equal(a.rgb, b.rgb)

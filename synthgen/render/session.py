@@ -27,6 +27,8 @@ from synthgen.errors import SynthgenError
 from synthgen.poses import Pose
 
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
+# The scene template (blend_scenes/ at the top of a checkout); without it the worker builds the same scene.
+TEMPLATE = Path(__file__).resolve().parents[2] / "blend_scenes" / "synthgen_template.blend"
 
 
 @dataclass(frozen=True)
@@ -40,11 +42,13 @@ class SceneSpec:
     samples: int
     device: str
     seed: int
+    template: Path | None = TEMPLATE if TEMPLATE.is_file() else None
 
     def setup_request(self) -> dict[str, Any]:
         cam = blender_camera(self.intrinsics)
         return {
             "op": "setup",
+            "template": str(self.template) if self.template else None,
             "mesh": str(Path(self.mesh).resolve()),
             "world_from_file": self.world_from_file.tolist(),
             "shading": self.shading,

@@ -16,6 +16,7 @@ import array
 import json
 import math
 import os
+import re
 import struct
 import sys
 import traceback
@@ -306,22 +307,23 @@ def _setup_device(scene, device):
     return "CPU"
 
 
-def _setup_render(scene, req):
+def _build_template():
+    """The fixed part of every synthgen scene: Cycles, colour management, output, world, camera, sun.
+
+    ``blend_scenes/build_template.py`` saves exactly this as ``synthgen_template.blend``; a Blender
+    that cannot read that file (older than the one that saved it, e.g. Debian's 3.4) builds it here.
+    """
+    scene = _reset_scene()
     scene.render.engine = "CYCLES"
     cy = scene.cycles
-    cy.samples = req["samples"]
     cy.use_adaptive_sampling = False
     cy.use_denoising = False
-    cy.seed = req["seed"]
     cy.use_animated_seed = False
     # A pixel's samples all go through its centre, so depth is exact at the OpenCV pixel centre
     # and RGB is the surface seen there, with no blur across depth edges.
     cy.pixel_filter_type = "BOX"
     cy.filter_width = 0.01
-    if req["shading"] == "baked":
-        cy.max_bounces = 0
     r = scene.render
-    r.resolution_x, r.resolution_y = req["width"], req["height"]
     r.resolution_percentage = 100
     r.use_persistent_data = True
     r.film_transparent = False
@@ -341,37 +343,64 @@ def _setup_render(scene, req):
     im.exr_codec = "NONE"
     scene.view_layers[0].use_pass_combined = True
     scene.view_layers[0].use_pass_z = True
-
-
-def _setup_world(scene, shading):
     world = bpy.data.worlds.new("synthgen_world")
     world.use_nodes = True
-    bg = world.node_tree.nodes.get("Background")
-    bg.inputs["Color"].default_value = (0.6, 0.7, 0.85, 1.0)
-    bg.inputs["Strength"].default_value = 0.0 if shading == "baked" else 0.3
+    world.node_tree.nodes.get("Background").inputs["Color"].default_value = (0.6, 0.7, 0.85, 1.0)
     scene.world = world
-
-
-def _setup_camera(scene, req):
     cam_data = bpy.data.cameras.new("synthgen_camera")
     cam_data.sensor_fit = "HORIZONTAL"
-    cam_data.sensor_width = req["sensor_width_mm"]
-    cam_data.lens = req["lens_mm"]
-    cam_data.shift_x, cam_data.shift_y = req["shift_x"], req["shift_y"]
     cam_data.clip_start = 0.01
     cam_data.clip_end = 1e6
     cam = bpy.data.objects.new("synthgen_camera", cam_data)
     scene.collection.objects.link(cam)
     scene.camera = cam
-    return cam
-
-
-def _setup_sun(scene):
-    data = bpy.data.lights.new("synthgen_sun", type="SUN")
-    data.energy = 3.0
-    data.angle = math.radians(0.5)
-    sun = bpy.data.objects.new("synthgen_sun", data)
+    sun_data = bpy.data.lights.new("synthgen_sun", type="SUN")
+    sun_data.energy = 3.0
+    sun_data.angle = math.radians(0.5)
+    sun = bpy.data.objects.new("synthgen_sun", sun_data)
     scene.collection.objects.link(sun)
+    return scene
+
+
+def _blend_version(path):
+    """The Blender version (e.g. 500) that saved a .blend, from its header; None if unreadable."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(32)
+    except OSError:
+        return None
+    m = re.match(rb"BLENDER(?:\d\d-\d\d|[-_])[vV](\d{3,4})", head)  # 5.0: BLENDER17-01v0500; before: BLENDER-v304
+    return int(m.group(1)) if m else None
+
+
+def _start_scene(template):
+    """Open the template when this Blender can read it, else build the same scene in code."""
+    major, minor = bpy.app.version[:2]
+    saved = _blend_version(template) if template else None
+    if saved is None or saved > major * 100 + minor:
+        return _build_template(), False
+    bpy.ops.wm.open_mainfile(filepath=template, load_ui=False)
+    return bpy.context.scene, True
+
+
+def _setup_job(scene, req):
+    """The settings that vary per job: sampling, resolution, light, lens."""
+    cy = scene.cycles
+    cy.samples = req["samples"]
+    cy.seed = req["seed"]
+    if req["shading"] == "baked":
+        cy.max_bounces = 0
+    scene.render.resolution_x, scene.render.resolution_y = req["width"], req["height"]
+    bg = scene.world.node_tree.nodes.get("Background")
+    bg.inputs["Strength"].default_value = 0.0 if req["shading"] == "baked" else 0.3
+    cam = scene.camera.data
+    cam.sensor_width = req["sensor_width_mm"]
+    cam.lens = req["lens_mm"]
+    cam.shift_x, cam.shift_y = req["shift_x"], req["shift_y"]
+    sun = scene.objects["synthgen_sun"]
+    if req["shading"] == "baked":
+        bpy.data.objects.remove(sun)
+        return None
     return sun
 
 
@@ -382,17 +411,15 @@ class Session:
         self.sun = None
 
     def setup(self, req):
-        scene = _reset_scene()
+        scene, from_template = _start_scene(req.get("template"))
         notes = []
         objects = _import_mesh(req["mesh"], req["world_from_file"], notes)
         notes += _setup_materials(objects, req["shading"], os.path.dirname(req["mesh"]))
-        _setup_render(scene, req)
-        _setup_world(scene, req["shading"])
-        self.camera = _setup_camera(scene, req)
-        self.sun = _setup_sun(scene) if req["shading"] == "lit" else None
+        self.sun = _setup_job(scene, req)
+        self.camera = scene.camera
         self.scene = scene
         used = _setup_device(scene, req["device"])
-        return {"blender": bpy.app.version_string, "device": used,
+        return {"blender": bpy.app.version_string, "device": used, "template": from_template,
                 "triangles": sum(len(o.data.polygons) for o in objects), "warnings": notes}
 
     def render(self, req):
