@@ -132,3 +132,33 @@ def test_config_file_and_flags_win(tmp_path):
     assert_clean_error(run_cli("render", "--config", str(bad), "--out", str(tmp_path / "x")), "unknown setting")
     assert_clean_error(run_cli("render", "--config", str(tmp_path / "none.yaml")), "does not exist")
     assert_clean_error(run_cli("render", "--n", "3"), "missing required setting(s): --mesh, --out")
+
+
+def test_dry_run_draws_poses_and_writes_no_dataset(tmp_path):
+    out, png = tmp_path / "ds", tmp_path / "poses.png"
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "40", "--out", str(out), "--dry-run",
+                     "--png", str(png))
+    assert result.returncode == 0, result.stderr
+    assert "dry run: 40 poses" in result.stderr and "accepted" in result.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not out.exists()
+
+
+def test_camera_file_sets_intrinsics_and_flags_win(tmp_path):
+    camchain = tmp_path / "camchain.yaml"
+    camchain.write_text("cam0:\n  camera_model: pinhole\n  intrinsics: [1000.0, 1000.0, 639.5, 479.5]\n"
+                        "  resolution: [1280, 960]\n  distortion_model: radtan\n"
+                        "  distortion_coeffs: [0, 0, 0, 0]\n")
+    out = tmp_path / "ds"
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "1", "--out", str(out), "--camera", str(camchain),
+                     "--width", "64", "--quiet")
+    assert result.returncode == 0, result.stderr
+    cam = json.loads((out / "manifest.json").read_text())["camera"]
+    s = 64 / 1280  # by hand: pixel centres stay put, u' = (u + 0.5) s - 0.5
+    assert (cam["width"], cam["height"]) == (64, 48)
+    assert cam["K"] == [[1000 * s, 0, (639.5 + 0.5) * s - 0.5], [0, 1000 * s, (479.5 + 0.5) * s - 0.5], [0, 0, 1]]
+    out2 = tmp_path / "ds2"
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "1", "--out", str(out2), "--camera", str(camchain),
+                     "--width", "64", "--fx", "40", "--fy", "40", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert json.loads((out2 / "manifest.json").read_text())["camera"]["K"][0][0] == 40.0
