@@ -57,18 +57,24 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
     return manifest
 
 
+def shard_entries(tar: tarfile.TarFile, path: str | Path) -> Iterator[tuple[tarfile.TarInfo, str, str]]:
+    """(member, key, suffix) of each file in a shard; a member outside the contract is an error."""
+    for info in tar:
+        if not info.isfile():
+            continue
+        key, _, suffix = info.name.partition(".")
+        if suffix not in MEMBER_SUFFIXES:
+            raise SynthgenError(f"{path}: unexpected member {info.name!r}")
+        yield info, key, suffix
+
+
 def iter_shard_members(path: str | Path) -> Iterator[tuple[str, dict[str, bytes]]]:
     """Yield (key, {suffix: bytes}) for each sample in one WebDataset tar shard, in file order."""
     try:
         with tarfile.open(path, "r") as tar:
             current: str | None = None
             group: dict[str, bytes] = {}
-            for info in tar:
-                if not info.isfile():
-                    continue
-                key, _, suffix = info.name.partition(".")
-                if suffix not in MEMBER_SUFFIXES:
-                    raise SynthgenError(f"{path}: unexpected member {info.name!r}")
+            for info, key, suffix in shard_entries(tar, path):
                 if key != current:
                     if current is not None:
                         yield current, group
@@ -146,8 +152,8 @@ def iter_shard_meta(path: str | Path) -> Iterator[dict[str, Any]]:
     """Only the ``<key>.json`` members of a shard (cheap: image members are skipped, not decoded)."""
     try:
         with tarfile.open(path, "r") as tar:
-            for info in tar:
-                if info.isfile() and info.name.endswith(".json"):
+            for info, _, suffix in shard_entries(tar, path):
+                if suffix == "json":
                     fobj = tar.extractfile(info)
                     assert fobj is not None
                     yield json.loads(fobj.read())

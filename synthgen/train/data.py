@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-from synthgen.dataset.reader import MEMBER_SUFFIXES, decode_sample, open_dataset
+from synthgen.dataset.reader import MEMBER_SUFFIXES, decode_sample, open_dataset, shard_entries
 from synthgen.errors import SynthgenError
 from synthgen.train.model import PATCH
 from synthgen.train.radar import synthetic_radar
@@ -84,12 +84,7 @@ def _index_shard(path: Path) -> dict[str, dict[str, tuple[int, int]]]:
     members: dict[str, dict[str, tuple[int, int]]] = {}
     try:
         with tarfile.open(path, "r:") as tar:
-            for info in tar:
-                if not info.isfile():
-                    continue
-                key, _, suffix = info.name.partition(".")
-                if suffix not in MEMBER_SUFFIXES:
-                    raise SynthgenError(f"{path}: unexpected member {info.name!r}")
+            for info, key, suffix in shard_entries(tar, path):
                 if info.offset_data + info.size > file_size:
                     raise SynthgenError(f"{path}: truncated (member {info.name} ends past the end of the file)")
                 members.setdefault(key, {})[suffix] = (info.offset_data, info.size)
