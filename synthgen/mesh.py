@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from synthgen.errors import SynthgenError
-from synthgen.meshio import gltf, obj, ply, warn_all
+from synthgen.meshio import gltf, obj, objfast, ply, warn_all
 from synthgen.meshio.blender import blender_triangles
 from synthgen.meshio.georef import choose_offset, find_sidecars
 
@@ -139,7 +139,8 @@ def load_mesh(path: str | Path, up_axis: str = "z") -> Mesh:
         else:
             materials = obj.scan_obj(path)
             warn_all(materials.warnings())
-        vertices, faces = _trimesh_triangles(path)
+        lean = objfast.read_triangles(path) if kind == "obj" else None
+        vertices, faces = lean if lean is not None else _trimesh_triangles(path)
     _check_triangles(path, vertices, faces)
     M = WORLD_FROM_FILE[up_axis]
     world = vertices @ M[:3, :3].T

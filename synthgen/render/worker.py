@@ -202,6 +202,12 @@ def _make_baked(material, vertex_colors, folder, notes):
     else:
         emit.inputs["Color"].default_value = base
     nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    # The camera sees the emission directly; as a light it would light nothing (zero bounces), yet
+    # Cycles would build a light tree over every triangle: 2.7 GB and 10 s more at 5 M triangles.
+    if hasattr(material.cycles, "emission_sampling"):
+        material.cycles.emission_sampling = "NONE"
+    else:  # Blender < 3.5
+        material.cycles.sample_as_light = False
 
 
 def _make_lit(material, vertex_colors, folder, notes):
