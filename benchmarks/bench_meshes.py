@@ -1,17 +1,20 @@
 """Large meshes: import time, time to the first accepted frame, seconds per frame and peak memory.
 
-    python benchmarks/bench_meshes.py [--sizes 100000 1000000 1500000 5000000] [--frames 10]
+    python benchmarks/bench_meshes.py [--sizes 100000 1000000 1500000 5000000] [--frames 30]
 
 Each size is a textured, georeferenced (UTM) terrain OBJ written by this script into a temporary
-folder, measured in a fresh process (peak memory: that process's VmHWM plus its Blender
-worker's, an upper bound on what they held together). The 1.5 M mesh is also decimated to
-100 k triangles (pymeshlab) to compare per-frame cost. Targets (issue 3): 1.5 M triangles reach the first frame in under 60 s and cost at most 2x
-per frame what the 100 k decimation costs; under 4 GB peak memory at 5 M triangles.
+folder, measured in a fresh process: a cold first job (caches empty), a warm 1-frame job and a warm
+(1 + frames)-frame job, whose difference gives seconds per frame. Peak memory: the largest host
+VmHWM of one job plus its Blender worker's, an upper bound on what they held together. The 1.5 M
+mesh is also decimated to 100 k triangles (pymeshlab) to compare per-frame cost. Targets (issue 3):
+1.5 M triangles reach the first frame in under 60 s and cost at most 2x per frame what the 100 k
+decimation costs; under 4 GB peak memory at 5 M triangles.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -99,19 +102,30 @@ def measure(mesh: Path, frames: int, out: Path) -> dict:
     children = ChildPeak()
     children.start()
     t = time.monotonic()
-    m = load_mesh(mesh)
+    faces = len(load_mesh(mesh).faces)  # not kept: the job below loads its own, as a user's would
     import_s = time.monotonic() - t  # includes writing the recentred copy (cold cache)
     cfg = dict(mesh=str(mesh), width=640, height=480, device="cpu")
-    t = time.monotonic()
-    render(RenderConfig(n=1, out=str(out / "first"), **cfg), progress=False)
-    first_s = time.monotonic() - t
-    t = time.monotonic()
-    render(RenderConfig(n=1 + frames, out=str(out / "many"), **cfg), progress=False)
-    many_s = time.monotonic() - t
+
+    host_peaks = []
+
+    def job(n: int, name: str) -> float:
+        # Each job's own peak, as if it ran alone (a user's job is one process): free what the last
+        # job left to the garbage collector, then reset this process's high-water mark.
+        gc.collect()
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        t = time.monotonic()
+        render(RenderConfig(n=n, out=str(out / name), **cfg), progress=False)
+        host_peaks.append(_hwm_kb("self") / 1024)
+        return time.monotonic() - t
+
+    first_s = job(1, "first")  # what a user's first job waits for its first frame
+    warm_s = job(1, "warm")  # the same with caches filled: the baseline for per-frame cost
+    many_s = job(1 + frames, "many")
     children.stop.set()
-    host, blender = _hwm_kb("self") / 1024, children.peak_kb / 1024
-    return {"faces": int(len(m.faces)), "import_s": import_s, "first_frame_s": first_s,
-            "s_per_frame": (many_s - first_s) / frames, "host_mb": host, "blender_mb": blender,
+    host, blender = max(host_peaks), children.peak_kb / 1024
+    return {"faces": faces, "import_s": import_s, "first_frame_s": first_s,
+            "s_per_frame": (many_s - warm_s) / frames, "host_mb": host, "blender_mb": blender,
             "peak_mb": host + blender}
 
 
@@ -134,7 +148,7 @@ def run_one(args: argparse.Namespace) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000, 1_500_000, 5_000_000])
-    p.add_argument("--frames", type=int, default=10)
+    p.add_argument("--frames", type=int, default=30)
     p.add_argument("--one", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.one:

@@ -248,6 +248,16 @@ def checked(config: RenderConfig) -> RenderConfig:
 
 Reporter = Callable[[int, int], None]  # (newly accepted, newly rejected) frames
 
+# Above this many triangles pose checks run on the mesh's cached proxy. Below it the exact mesh is
+# cheaper: decimating 5 M triangles takes more memory than Embree's BVH of them, and only pays
+# where every worker and every later job of a huge mesh saves loading its full BVH.
+PROXY_ABOVE_FACES = 10_000_000
+
+
+def pose_check_mesh(mesh: Mesh) -> Mesh:
+    """What the ray caster gets; the rendered full-resolution depth check stays authoritative."""
+    return proxy(mesh) if len(mesh.faces) > PROXY_ABOVE_FACES else mesh
+
 
 def _disk_error(exc: OSError, out: Path) -> SynthgenError:
     return SynthgenError(
@@ -265,9 +275,7 @@ def render_shards(config: RenderConfig, shards: Iterable[int], blender: str | No
     in the process that already has it. Returns the frames rendered.
     """
     out = Path(config.out)
-    # Pose checks run on the cached decimated proxy of a large mesh (the full-resolution triangles
-    # are only Blender's); the rendered depth check stays authoritative.
-    mesh = proxy(mesh or load_mesh(config.mesh, config.up_axis))
+    mesh = pose_check_mesh(mesh or load_mesh(config.mesh, config.up_axis))
     intr = intrinsics_of(config)
     writer = DatasetWriter(out, config.n, config.shard_size)
     search = PoseSearch(config, mesh, RayCaster(mesh), intr)
@@ -358,6 +366,8 @@ def render(config: RenderConfig, progress: bool = True, blender: str | None = No
     mesh = load_mesh(config.mesh, config.up_axis)
     out, created = prepare_output(config, mesh)
     in_process = backend == "local" and workers == 1
+    if not in_process:
+        pose_check_mesh(mesh)  # a huge mesh's proxy is decimated once here, not by every worker at once
     own_mesh = mesh if in_process else None  # other processes load their own: don't hold a copy here
     del mesh
     lock = OutputLock(out / STATE_DIR / part.lock_name,
