@@ -28,7 +28,7 @@ from synthgen.dataset.writer import STATE_DIR, DatasetWriter, atomic_write
 from synthgen.errors import SynthgenError
 from synthgen.mesh import Mesh, load_mesh
 from synthgen.meshio import warn_all
-from synthgen.meshio.proxy import proxy
+from synthgen.meshio import proxy
 from synthgen.poses import Pose, draw_candidate
 from synthgen.progress import Progress
 from synthgen.render.session import BlenderSession, Frame, SceneSpec
@@ -256,7 +256,7 @@ PROXY_ABOVE_FACES = 10_000_000
 
 def pose_check_mesh(mesh: Mesh) -> Mesh:
     """What the ray caster gets; the rendered full-resolution depth check stays authoritative."""
-    return proxy(mesh) if len(mesh.faces) > PROXY_ABOVE_FACES else mesh
+    return proxy.proxy(mesh, proxy.PROXY_FACES) if len(mesh.faces) > PROXY_ABOVE_FACES else mesh
 
 
 def _disk_error(exc: OSError, out: Path) -> SynthgenError:

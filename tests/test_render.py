@@ -197,3 +197,17 @@ def test_scene_template_and_code_built_scene_render_alike(wavy_mesh, tmp_path, s
     for a, b in zip(frames[TEMPLATE], frames[None]):
         np.testing.assert_array_equal(a.depth, b.depth)
         np.testing.assert_array_equal(a.rgb, b.rgb)
+
+
+def test_pose_checks_on_a_proxy_keep_the_depth_exact(wavy_mesh, tmp_path, monkeypatch):
+    """Huge meshes are pose-checked on a decimated proxy; the rendered depth is still the full mesh's."""
+    import synthgen.meshio.proxy as proxy_module
+    import synthgen.run as run_module
+
+    monkeypatch.setenv("SYNTHGEN_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(run_module, "PROXY_ABOVE_FACES", 1000)  # the wavy test mesh has 3200 triangles
+    monkeypatch.setattr(proxy_module, "PROXY_FACES", 800)
+    out = tmp_path / "proxied"
+    render(small(wavy_mesh, out, n=3, altitude=(10.0, 30.0)), progress=False)
+    assert list((tmp_path / "cache").rglob("proxy.npz")), "the proxy was not used"
+    assert_depth_matches_reference(out, wavy_mesh)
