@@ -16,6 +16,7 @@ import argparse
 import io
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
@@ -26,7 +27,7 @@ from tqdm import tqdm
 
 from synthgen.camera import blender_matrix_world
 from synthgen.dataset.codec import decode_depth_exr, decode_png
-from synthgen.dataset.reader import iter_shard_members, open_dataset
+from synthgen.dataset.reader import Dataset, iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
 
 FORMATS = ("folder", "blearn")
@@ -108,7 +109,21 @@ def export(root: str | Path, out: str | Path, fmt: str = "folder", depth_format:
         raise SynthgenError(f"--depth for --format {fmt} must be {allowed}, got {depth_format!r}")
     ds = open_dataset(root)
     out = Path(out)
+    existed = out.exists()
     _prepare(out)
+    try:
+        return _export(ds, out, fmt, depth_format, progress)
+    except BaseException as exc:
+        # All or nothing: a failed export leaves no partial directory for the next run to refuse.
+        shutil.rmtree(out, ignore_errors=True)
+        if existed:
+            out.mkdir()
+        if isinstance(exc, OSError):
+            raise SynthgenError(f"cannot write export {out}: {exc.strerror or exc}") from None
+        raise
+
+
+def _export(ds: Dataset, out: Path, fmt: str, depth_format: str, progress: bool) -> dict[str, Any]:
     write = _write_blearn if fmt == "blearn" else _folder_writer(depth_format)
     rows, poses, depth_max = [], [], 0.0
     with tqdm(total=len(ds), desc="export", unit="sample", disable=not progress) as bar:

@@ -6,6 +6,7 @@ import argparse
 import csv
 import json
 import re
+import shutil
 
 import cv2
 import numpy as np
@@ -121,3 +122,18 @@ def test_export_subcommand(dataset, tmp_path):
     args = parser.parse_args(["export", str(dataset), "--out", str(tmp_path / "o"), "--format", "blearn", "--quiet"])
     assert args.func(args) == 0
     assert len(list((tmp_path / "o" / "rgb").glob("*_rgb.jpg"))) == 7 and (tmp_path / "o" / "poses.txt").is_file()
+
+
+def test_a_failed_export_leaves_nothing_behind(dataset, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(dataset, broken)
+    last = sorted((broken / "shards").iterdir())[-1]
+    last.write_bytes(last.read_bytes()[:2000])  # a truncated last shard: the export fails near the end
+    out = tmp_path / "out"
+    with pytest.raises(SynthgenError):
+        export(broken, out)
+    assert not out.exists()
+    out.mkdir()  # an empty directory given by the user stays, empty
+    with pytest.raises(SynthgenError):
+        export(broken, out)
+    assert out.is_dir() and not any(out.iterdir())
