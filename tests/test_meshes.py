@@ -269,3 +269,17 @@ def test_proxy_is_cached_and_close_to_the_surface(tmp_path):
                                   faces=np.vstack([mesh.faces, mesh.faces[:7], [[0, 0, 1]]]))
     _, report = clean(doubled)
     assert (report.vertices_removed, report.faces_removed) == (5, 8)
+
+
+def test_textured_ply_shows_its_texture_file(tmp_path):
+    """PLY exports name their texture in a ``comment TextureFile`` line, with per-vertex s, t UVs."""
+    v, f = grid_terrain(400.0, 9)
+    uv = (v[:, :2] - v[:, :2].min(0)) / np.ptp(v[:, :2], axis=0)
+    colour = np.array([40, 160, 210], np.uint8)
+    cv2.imwrite(str(tmp_path / "tex.png"), np.tile(colour[::-1], (8, 8, 1)))
+    path = write_ply(tmp_path / "textured.ply", v, f, uv=uv, texture="tex.png")
+    out = tmp_path / "ds"
+    render(small(path, out, n=2), progress=False)
+    ds = assert_depth_matches_reference(out, path)
+    for s in ds.iter_samples():
+        assert np.abs(s.rgb.astype(int) - colour).max() <= 1
