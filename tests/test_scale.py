@@ -51,11 +51,11 @@ def test_two_workers_equal_one_process(clean_run, tmp_path):
 
 
 def test_sigkill_during_two_worker_run_then_resume(tmp_path):
-    # 60 samples: long enough that the kill lands mid-job even on a loaded machine.
+    # 150 samples: long enough that the kill lands mid-job even on a loaded machine.
     reference = tmp_path / "reference"
-    render(config(reference, n=60), progress=False)
+    render(config(reference, n=150), progress=False)
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "synthgen.cli", "render", *ARGS, "--n", "60", "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "synthgen.cli", "render", *ARGS, "--n", "150", "--out",
                              str(out), "--workers", "2", "--quiet"], cwd=REPO, stderr=subprocess.PIPE,
                             start_new_session=True)
     staging = out / ".synthgen" / "staging"
@@ -70,7 +70,7 @@ def test_sigkill_during_two_worker_run_then_resume(tmp_path):
     time.sleep(1.0)
     leftover = subprocess.run(["pgrep", "-f", f"synthgen-frames|{out}"], capture_output=True, text=True)
     assert leftover.stdout.strip() == "", "orphaned worker processes keep running"
-    result = run_cli("render", *ARGS, "--n", "60", "--out", str(out), "--workers", "2")
+    result = run_cli("render", *ARGS, "--n", "150", "--out", str(out), "--workers", "2")
     assert result.returncode == 0, result.stderr
     assert dataset_bytes(out) == dataset_bytes(reference)
 
@@ -140,14 +140,19 @@ def test_concurrent_writer_refused_and_stale_lock_taken_over(tmp_path):
 
 def test_a_live_second_job_is_refused(tmp_path):
     out = tmp_path / "live"
-    first = subprocess.Popen([sys.executable, "-m", "synthgen.cli", "render", *ARGS, "--n", "60", "--out",
+    # Long enough (minutes) to be alive throughout; it is killed once the second job has been refused.
+    first = subprocess.Popen([sys.executable, "-m", "synthgen.cli", "render", *ARGS, "--n", "5000", "--out",
                               str(out), "--quiet"], cwd=REPO, stderr=subprocess.PIPE, text=True)
+    lock = out / ".synthgen" / "lock"
     try:
-        while not (out / ".synthgen" / "staging").is_dir():
+        deadline = time.monotonic() + 120
+        while str(first.pid) not in (lock.read_text() if lock.exists() else ""):  # the first holds the lock
+            assert time.monotonic() < deadline and first.poll() is None, "the first job never took the lock"
             time.sleep(0.05)
-        second = run_cli("render", *ARGS, "--n", "60", "--out", str(out))
+        second = run_cli("render", *ARGS, "--n", "5000", "--out", str(out))
+        assert first.poll() is None  # still running: the refusal was for a live writer
         assert second.returncode == 1
-        assert "another synthgen job" in second.stderr and "is writing" in second.stderr
+        assert f"another synthgen job (pid {first.pid}" in second.stderr and "is writing" in second.stderr
     finally:
         first.kill()
         first.wait()
