@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthgen.errors import SynthgenError
-
 # Blender camera axes expressed in OpenCV camera axes (and back: the matrix is its own inverse).
 CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -42,22 +40,24 @@ class BlenderCamera:
 
 
 def blender_camera(intr: Intrinsics, sensor_width_mm: float = 36.0) -> BlenderCamera:
-    """Map K to Blender's lens, sensor and shift; shifts are in image widths, Blender's y points up.
+    """Map K to Blender's lens, sensor and shift for a square-pixel camera of focal length fx.
 
-    Only square pixels (fx == fy): Blender expresses fx != fy as a pixel aspect ratio, and
-    Blender 5.0 then fails to write the multilayer EXR that carries RGB and depth together.
+    Shifts are in image widths, Blender's y pointing up. fx != fy is not Blender's pixel aspect
+    ratio (Blender 5.0 cannot write RGB + depth with one): see ``scene_warp``.
     """
-    if abs(intr.fx - intr.fy) > 1e-9 * intr.fx:
-        raise SynthgenError(
-            f"fx = {intr.fx:g} and fy = {intr.fy:g} differ: non-square pixels are not supported "
-            "(Blender cannot write RGB + depth with a pixel aspect ratio); use fx = fy"
-        )
     return BlenderCamera(
         lens_mm=intr.fx * sensor_width_mm / intr.width,
         sensor_width_mm=sensor_width_mm,
         shift_x=-(intr.cx - (intr.width - 1) / 2.0) / intr.width,
         shift_y=(intr.cy - (intr.height - 1) / 2.0) / intr.width,
     )
+
+
+def y_stretch(intr: Intrinsics) -> float | None:
+    """How much to stretch the scene along the camera's y axis so a square-pixel camera of focal fx
+    images it as K does: v = cy + fx (s y) / z = cy + fy y / z, with every planar depth z unchanged.
+    None when fx == fy (nothing to do)."""
+    return None if intr.fx == intr.fy else intr.fy / intr.fx
 
 
 def blender_matrix_world(T_world_from_cam: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from synthgen.camera import Intrinsics, blender_camera
+from synthgen.camera import Intrinsics
 from synthgen.config import RenderConfig
 from synthgen.dataset.codec import encode_depth_exr, encode_json, encode_png
 from synthgen.dataset.reader import iter_shard_meta
@@ -239,11 +239,9 @@ def scene_spec(config: RenderConfig, mesh: Mesh) -> SceneSpec:
 
 
 def checked(config: RenderConfig) -> RenderConfig:
-    """Validated and resolved settings; fails early on a camera Blender cannot represent."""
+    """Validated settings with the camera's defaults filled in."""
     config.validate()
-    config = config.resolved()
-    blender_camera(intrinsics_of(config))
-    return config
+    return config.resolved()
 
 
 Reporter = Callable[[int, int], None]  # (newly accepted, newly rejected) frames

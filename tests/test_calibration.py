@@ -107,15 +107,20 @@ def test_rendered_samples_record_the_files_K(kind, kalibr, tmp_path):
         assert np.abs(sample.depth - ref).max() < 1e-3
 
 
-def test_non_square_pixels_are_read_then_refused_clearly(tmp_path):
+def test_non_square_calibration_renders_its_own_K(tmp_path):
+    """Real calibrations have fx != fy: the samples keep the file's K, and depth follows it exactly."""
     path = write_opencv(tmp_path / "calib.yaml", 1067.3, 1069.8, CX, CY)
     cam = load_camera(path)
     assert (cam.fx, cam.fy) == (1067.3, 1069.8)  # exactly as the file says
-    config = RenderConfig(mesh=str(DEMO_MESH), n=1, out=str(tmp_path / "ds"), device="cpu",
-                          **cam.resized(64, 48).settings())
-    with pytest.raises(SynthgenError, match="non-square pixels are not supported"):
-        render(config, progress=False)
-    assert not (tmp_path / "ds").exists()
+    s = 64 / 1280
+    K = np.array([[1067.3 * s, 0, (CX + 0.5) * s - 0.5], [0, 1069.8 * s, (CY + 0.5) * s - 0.5], [0, 0, 1]])
+    out = tmp_path / "ds"
+    render(RenderConfig(mesh=str(DEMO_MESH), n=2, out=str(out), device="cpu", **cam.resized(64, 48).settings()),
+           progress=False)
+    for sample in open_dataset(out).iter_samples():
+        np.testing.assert_allclose(sample.meta["K"], K, rtol=0, atol=1e-9)
+        ref = reference_depth(DEMO_MESH, K, sample.T_world_from_cam, 64, 48)
+        assert np.abs(sample.depth - ref).max() < 1e-3
 
 
 @pytest.mark.parametrize("text, suffix, message", [

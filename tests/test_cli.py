@@ -39,7 +39,6 @@ def faceless_obj(tmp_path):
     (["--n", "2", "--tilt", "120"], "--tilt must be in [0, 90)"),
     (["--n", "2", "--bogus-flag"], "unrecognized arguments: --bogus-flag"),
     (["--n", "two"], "invalid int value"),
-    (["--n", "2", "--fx", "500", "--fy", "400"], "non-square pixels"),
 ])
 def test_bad_settings(tmp_path, args, needle):
     out = tmp_path / "out"

@@ -211,3 +211,12 @@ def test_pose_checks_on_a_proxy_keep_the_depth_exact(wavy_mesh, tmp_path, monkey
     render(small(wavy_mesh, out, n=3, altitude=(10.0, 30.0)), progress=False)
     assert list((tmp_path / "cache").rglob("proxy.npz")), "the proxy was not used"
     assert_depth_matches_reference(out, wavy_mesh)
+
+
+def test_non_square_pixels(wavy_mesh, tmp_path):
+    """fx != fy (every real calibration): RGB rows and depth follow K exactly (scene stretched along
+    the camera's y axis, which leaves planar depth unchanged)."""
+    out = tmp_path / "nonsquare"
+    render(small(wavy_mesh, out, n=3, fx=50.0, fy=57.5, cx=30.2, cy=25.7, altitude=(10.0, 30.0)), progress=False)
+    ds = assert_depth_matches_reference(out, wavy_mesh)
+    np.testing.assert_allclose(ds.manifest["camera"]["K"], [[50.0, 0, 30.2], [0, 57.5, 25.7], [0, 0, 1]])

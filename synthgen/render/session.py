@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from synthgen.camera import Intrinsics, blender_camera, blender_matrix_world
+from synthgen.camera import Intrinsics, blender_camera, blender_matrix_world, y_stretch
 from synthgen.dataset.codec import linear_to_srgb8, read_exr_channels
 from synthgen.errors import SynthgenError
 from synthgen.poses import Pose
@@ -164,9 +164,11 @@ class BlenderSession:
 
     def submit(self, pose: Pose) -> None:
         path = self.scratch / f"frame-{pose.index:09d}-{pose.attempt}.exr"
+        stretch = y_stretch(self.spec.intrinsics)
         self._send({
             "op": "render",
             "matrix_world": blender_matrix_world(pose.T_world_from_cam).tolist(),
+            "y_stretch": None if stretch is None else {"camera": pose.T_world_from_cam.tolist(), "factor": stretch},
             "sun": pose.sun_direction.tolist(),
             "path": str(path),
         })

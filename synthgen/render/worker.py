@@ -6,7 +6,7 @@ Debian's 3.4), so it needs nothing but what Blender bundles: bpy, mathutils and 
 library. It receives plain numbers (no synthgen objects) as JSON lines on one pipe and answers
 on another; Blender's own output stays on stdout/stderr, which the host sends to a log file.
 
-Requests: {"op": "setup", ...scene...}, then {"op": "render", "matrix_world", "sun", "path"},
+Requests: {"op": "setup", ...scene...}, then {"op": "render", "matrix_world", "scene_warp", "sun", "path"},
 then {"op": "quit"}; or {"op": "export_triangles", "mesh", "out"} (the host's triangles of a file
 only Blender reads). Every request gets one answer: {"ok": true, ...} or {"ok": false, "error"}.
 The setup answer's "warnings" lists what the user should hear about (textures that would not load).
@@ -410,11 +410,50 @@ def _setup_job(scene, req):
     return sun
 
 
+def _warp_rig(scene, meshes):
+    """Hang the terrain from two empties, ``stretch`` -> ``unframe`` -> meshes, that are identity now.
+
+    fx != fy is rendered by stretching the scene along the camera's y axis (see the host's
+    ``camera.y_stretch``): world = C S C^-1 world, C the camera pose, S the stretch. That is a shear
+    in the meshes' own axes, which an object's loc/rot/scale cannot hold, but a parent chain can:
+    ``stretch`` carries C S (a rotation and an axis-aligned scale), ``unframe`` C^-1 (rigid).
+    """
+    stretch = bpy.data.objects.new("synthgen_stretch", None)
+    unframe = bpy.data.objects.new("synthgen_unframe", None)
+    scene.collection.objects.link(stretch)
+    scene.collection.objects.link(unframe)
+    unframe.parent = stretch
+    tops = set()
+    for obj in meshes:  # reparent each imported hierarchy at its root, keeping where it is
+        while obj.parent is not None:
+            obj = obj.parent
+        tops.add(obj)
+    for top in tops:
+        world = top.matrix_world.copy()
+        top.parent = unframe
+        top.matrix_parent_inverse = mathutils.Matrix.Identity(4)
+        top.matrix_basis = world
+    return stretch, unframe
+
+
+def _set_warp(rig, warp):
+    stretch, unframe = rig
+    if warp is None:
+        stretch.matrix_basis = mathutils.Matrix.Identity(4)
+        unframe.matrix_basis = mathutils.Matrix.Identity(4)
+        return
+    camera = mathutils.Matrix(warp["camera"])
+    scale = mathutils.Matrix.Diagonal((1.0, warp["factor"], 1.0, 1.0))
+    stretch.matrix_basis = camera @ scale
+    unframe.matrix_basis = camera.inverted()
+
+
 class Session:
     def __init__(self):
         self.scene = None
         self.camera = None
         self.sun = None
+        self.warp = None
 
     def setup(self, req):
         scene, from_template = _start_scene(req.get("template"))
@@ -424,12 +463,14 @@ class Session:
         self.sun = _setup_job(scene, req)
         self.camera = scene.camera
         self.scene = scene
+        self.warp = _warp_rig(scene, objects)
         used = _setup_device(scene, req["device"])
         return {"blender": bpy.app.version_string, "device": used, "template": from_template,
                 "triangles": sum(len(o.data.polygons) for o in objects), "warnings": notes}
 
     def render(self, req):
         self.camera.matrix_world = mathutils.Matrix(req["matrix_world"])
+        _set_warp(self.warp, req.get("y_stretch"))
         if self.sun is not None:
             to_sun = mathutils.Vector(req["sun"])
             self.sun.rotation_euler = to_sun.to_track_quat("Z", "Y").to_euler()
