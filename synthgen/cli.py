@@ -109,6 +109,13 @@ def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
     flags = {name: getattr(args, name) for name in FIELDS if getattr(args, name, None) is not None}
     if "altitude" in flags:
         flags["altitude"] = tuple(flags["altitude"])
+    pixels = [k for k in ("fx", "fy", "cx", "cy") if k in settings and k not in flags]
+    resized = [k for k in ("width", "height") if k in flags and flags[k] != settings.get(k, flags[k])]
+    if pixels and resized:  # a preset's intrinsics are pixels at its own size: the view would change
+        print(f"synthgen: warning: {args.config} gives {', '.join(pixels)} in pixels at "
+              f"{settings.get('width', 640)}x{settings.get('height', 480)}; at the "
+              f"{'/'.join('--' + k for k in resized)} asked they are used unscaled, which changes the field "
+              "of view (give --fx/--fy/--cx/--cy too, or --camera FILE, which scales)", file=sys.stderr)
     if args.camera:
         size = {**settings, **flags}
         settings.update(load_camera(args.camera).resized(size.get("width"), size.get("height")).settings())

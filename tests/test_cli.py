@@ -7,7 +7,7 @@ import json
 import pytest
 import yaml
 
-from tests.conftest import DEMO_MESH, grid_terrain, noise_texture, run_cli, write_textured_obj
+from tests.conftest import DEMO_MESH, REPO, grid_terrain, noise_texture, run_cli, write_textured_obj
 
 SMALL = ["--width", "32", "--height", "24", "--device", "cpu"]
 
@@ -161,3 +161,17 @@ def test_camera_file_sets_intrinsics_and_flags_win(tmp_path):
                      "--width", "64", "--fx", "40", "--fy", "40", "--quiet")
     assert result.returncode == 0, result.stderr
     assert json.loads((out2 / "manifest.json").read_text())["camera"]["K"][0][0] == 40.0
+
+
+def test_preset_intrinsics_at_another_size_warn(tmp_path):
+    preset = REPO / "configs" / "rhone_validation_flight.yaml"
+    out = tmp_path / "ds"
+    result = run_cli("render", "--config", str(preset), "--mesh", str(DEMO_MESH), "--n", "1", "--out", str(out),
+                     "--width", "64", "--height", "48", "--device", "cpu", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "warning" in result.stderr and "fx, fy, cx, cy in pixels at 640x480" in result.stderr
+    quiet = run_cli("render", "--config", str(preset), "--mesh", str(DEMO_MESH), "--n", "1", "--out",
+                    str(tmp_path / "ds2"), "--width", "64", "--height", "48", "--fx", "45", "--fy", "45",
+                    "--cx", "31.5", "--cy", "23.5", "--device", "cpu", "--quiet")
+    assert quiet.returncode == 0, quiet.stderr
+    assert "warning" not in quiet.stderr
