@@ -29,7 +29,7 @@ from synthgen.dataset.writer import key_of
 from synthgen.errors import SynthgenError
 from synthgen.mesh import Mesh, load_mesh
 from synthgen.poses import Pose
-from synthgen.run import PoseSearch, Rejections, intrinsics_of
+from synthgen.run import PoseSearch, Rejections, checked, intrinsics_of, pose_check_mesh
 from synthgen.train.radar import synthetic_radar
 from synthgen.visibility import RayCaster
 
@@ -283,17 +283,17 @@ class DryRun:
 def sample_poses(config: RenderConfig) -> tuple[DryRun, Mesh, RayCaster]:
     """The poses ``render(config)`` would use, without rendering (bar the rare post-render rejection)."""
     t0 = time.monotonic()
-    config.validate()
-    config = config.resolved()
+    config = checked(config)
     mesh = load_mesh(config.mesh, config.up_axis)
-    caster = RayCaster(mesh)
+    caster = RayCaster(pose_check_mesh(mesh))  # what render's pose checks use, so the poses are the same
     search = PoseSearch(config, mesh, caster, intrinsics_of(config))
     rejections = [Rejections() for _ in range(config.n)]
     poses = [search.find(i, 0, rejections[i]) for i in range(config.n)]
     return DryRun(poses, rejections, time.monotonic() - t0), mesh, caster
 
 
-def grid_depths(mesh: Mesh, intr: Intrinsics, poses: list[Pose], grid: tuple[int, int] = DEPTH_GRID) -> np.ndarray:
+def grid_depths(caster: RayCaster, intr: Intrinsics, poses: list[Pose],
+                grid: tuple[int, int] = DEPTH_GRID) -> np.ndarray:
     """Planar depth on a coarse pixel grid of every pose, by ray cast: the dry run's depth histogram."""
     us, vs = np.meshgrid(np.linspace(0, intr.width - 1, grid[0]), np.linspace(0, intr.height - 1, grid[1]))
     rays_cam = pixel_rays(intr, us.ravel(), vs.ravel())  # z = 1: planar depth = distance / |ray|
@@ -301,7 +301,7 @@ def grid_depths(mesh: Mesh, intr: Intrinsics, poses: list[Pose], grid: tuple[int
     rays = np.einsum("pij,rj->pri", R, rays_cam).reshape(-1, 3)
     scale = np.linalg.norm(rays, axis=1)
     origins = np.repeat(np.stack([p.position for p in poses]), len(rays_cam), axis=0)
-    loc, idx, _ = mesh.as_trimesh().ray.intersects_location(origins, rays / scale[:, None], multiple_hits=False)
+    loc, idx = caster.first_hits(origins, rays / scale[:, None])
     depth = np.full(len(rays), np.nan)
     depth[idx] = np.linalg.norm(loc - origins[idx], axis=1) / scale[idx]
     return depth
@@ -325,7 +325,7 @@ def dry_run(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         title=(f"dry run of {Path(config.mesh).name}: {config.n} poses {intr.width}x{intr.height}, seed {config.seed}, "
                f"acceptance {100 * result['acceptance_rate']:.1f}% of {run.candidates} candidates (no rendering)"),
         poses=[PoseRow.from_pose(p, mesh.offset) for p in run.poses],
-        depths_m=grid_depths(mesh, intr, run.poses),
+        depths_m=grid_depths(caster, intr, run.poses),
         depth_label=f"ray cast, {DEPTH_GRID[0]}x{DEPTH_GRID[1]} px grid per pose",
         altitude_range=config.altitude,
         tilt=config.tilt,

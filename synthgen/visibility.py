@@ -33,20 +33,23 @@ class RayCaster:
     """First-hit ray queries against one mesh (Embree when installed)."""
 
     def __init__(self, mesh: Mesh) -> None:
-        self._tm = mesh.as_trimesh()
-        self._rays = _intersector(self._tm)
+        self._rays = _intersector(mesh.as_trimesh())
         self._top = float(mesh.bounds[1, 2])
-        self._span = float(np.ptp(mesh.bounds[:, 2])) + 1.0
 
     def hits(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Boolean per ray: does it hit the mesh at all."""
         return self._rays.intersects_any(origins, directions)
 
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(hit points, index of the ray each belongs to) of the rays that hit, nearest hit only."""
+        locations, ray_idx, _ = self._rays.intersects_location(origins, directions, multiple_hits=False)
+        return locations, ray_idx
+
     def surface_height(self, xy: np.ndarray) -> np.ndarray:
         """Height of the uppermost surface straight below each (x, y); NaN where there is none."""
         origins = np.column_stack([xy, np.full(len(xy), self._top + 1.0)])
         directions = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
-        locations, ray_idx, _ = self._rays.intersects_location(origins, directions, multiple_hits=False)
+        locations, ray_idx = self.first_hits(origins, directions)
         z = np.full(len(xy), np.nan)
         z[ray_idx] = locations[:, 2]
         return z
