@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
 from synthgen.mesh import load_mesh
