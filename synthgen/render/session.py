@@ -104,22 +104,15 @@ def decode_frame(path: str | Path) -> Frame:
     return Frame(rgb=linear_to_srgb8(rgb), depth=np.ascontiguousarray(depth, dtype=np.float32))
 
 
-class BlenderSession:
-    """One Blender process that imports the mesh once and renders many frames.
+class WorkerProcess:
+    """A worker process (``worker.py`` in the bpy wheel's Python or in a Blender binary): JSON requests
+    on one pipe, one JSON answer each on another, Blender's own output into ``log_path``."""
 
-    ``submit`` queues a frame and ``receive`` waits for the oldest one, so the host can prepare
-    the next frame while Blender renders the current one.
-    """
-
-    def __init__(self, spec: SceneSpec, log_path: Path, blender: str | None = None) -> None:
-        self.spec = spec
-        # Frames pass through local temp space, not the dataset's disk: a full dataset disk then
-        # fails in synthgen's own writes, with a clear message, rather than inside Blender.
-        self.scratch = Path(tempfile.mkdtemp(prefix="synthgen-frames-"))
+    def __init__(self, log_path: Path, blender: str | None = None) -> None:
         self.log_path = log_path
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        req_r, self._req_w = os.pipe()
-        self._resp_r, resp_w = os.pipe()
+        req_r, req_w = os.pipe()
+        resp_r, resp_w = os.pipe()
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         self._log = open(log_path, "ab")
@@ -129,23 +122,24 @@ class BlenderSession:
                 stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w), env=env, preexec_fn=die_with_parent,
             )
         except OSError as exc:
+            for fd in (req_w, resp_r):
+                os.close(fd)
+            self._log.close()
             raise SynthgenError(f"cannot start Blender ({blender or sys.executable}): {exc}") from None
         finally:
             os.close(req_r)
             os.close(resp_w)
-        self._requests = os.fdopen(self._req_w, "w", encoding="utf-8", buffering=1)
-        self._responses = os.fdopen(self._resp_r, "r", encoding="utf-8")
-        self._pending: list[tuple[Pose, Path]] = []
-        self.info = self._call(spec.setup_request())
+        self._requests = os.fdopen(req_w, "w", encoding="utf-8", buffering=1)
+        self._responses = os.fdopen(resp_r, "r", encoding="utf-8")
 
-    def _send(self, request: dict[str, Any]) -> None:
+    def send(self, request: dict[str, Any]) -> None:
         try:
             self._requests.write(json.dumps(request) + "\n")
             self._requests.flush()
         except BrokenPipeError:
             self._fail("Blender exited unexpectedly")
 
-    def _answer(self) -> dict[str, Any]:
+    def answer(self) -> dict[str, Any]:
         line = self._responses.readline()
         if not line:
             self._fail("Blender exited unexpectedly")
@@ -154,38 +148,13 @@ class BlenderSession:
             self._fail(f"Blender failed: {answer.get('error')}")
         return answer
 
-    def _call(self, request: dict[str, Any]) -> dict[str, Any]:
-        self._send(request)
-        return self._answer()
+    def call(self, request: dict[str, Any]) -> dict[str, Any]:
+        self.send(request)
+        return self.answer()
 
     def _fail(self, message: str) -> None:
         self.close()
         raise SynthgenError(f"{message} (see {self.log_path})")
-
-    def submit(self, pose: Pose) -> None:
-        path = self.scratch / f"frame-{pose.index:09d}-{pose.attempt}.exr"
-        stretch = y_stretch(self.spec.intrinsics)
-        self._send({
-            "op": "render",
-            "matrix_world": blender_matrix_world(pose.T_world_from_cam).tolist(),
-            "y_stretch": None if stretch is None else {"camera": pose.T_world_from_cam.tolist(), "factor": stretch},
-            "sun": pose.sun_direction.tolist(),
-            "path": str(path),
-        })
-        self._pending.append((pose, path))
-
-    @property
-    def pending(self) -> int:
-        return len(self._pending)
-
-    def receive(self) -> tuple[Pose, Frame]:
-        """The oldest submitted frame, decoded; its scratch file is removed."""
-        pose, path = self._pending.pop(0)
-        self._answer()
-        try:
-            return pose, decode_frame(path)
-        finally:
-            path.unlink(missing_ok=True)
 
     def close(self) -> None:
         if self._proc.poll() is None:
@@ -205,10 +174,58 @@ class BlenderSession:
             self._proc.kill()
             self._proc.wait()
         self._log.close()
-        shutil.rmtree(self.scratch, ignore_errors=True)
 
-    def __enter__(self) -> "BlenderSession":
+    def __enter__(self) -> "WorkerProcess":
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class BlenderSession(WorkerProcess):
+    """One Blender process that imports the mesh once and renders many frames.
+
+    ``submit`` queues a frame and ``receive`` waits for the oldest one, so the host can prepare
+    the next frame while Blender renders the current one.
+    """
+
+    def __init__(self, spec: SceneSpec, log_path: Path, blender: str | None = None) -> None:
+        super().__init__(log_path, blender)
+        self.spec = spec
+        # Frames pass through local temp space, not the dataset's disk: a full dataset disk then
+        # fails in synthgen's own writes, with a clear message, rather than inside Blender.
+        self.scratch = Path(tempfile.mkdtemp(prefix="synthgen-frames-"))
+        self._pending: list[tuple[Pose, Path]] = []
+        self.info = self.call(spec.setup_request())
+
+    def submit(self, pose: Pose) -> None:
+        path = self.scratch / f"frame-{pose.index:09d}-{pose.attempt}.exr"
+        stretch = y_stretch(self.spec.intrinsics)
+        self.send({
+            "op": "render",
+            "matrix_world": blender_matrix_world(pose.T_world_from_cam).tolist(),
+            "y_stretch": None if stretch is None else {"camera": pose.T_world_from_cam.tolist(), "factor": stretch},
+            "sun": pose.sun_direction.tolist(),
+            "path": str(path),
+        })
+        self._pending.append((pose, path))
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def receive(self) -> tuple[Pose, Frame]:
+        """The oldest submitted frame, decoded; its scratch file is removed."""
+        pose, path = self._pending.pop(0)
+        self.answer()
+        try:
+            return pose, decode_frame(path)
+        finally:
+            path.unlink(missing_ok=True)
+
+    def close(self) -> None:
+        super().close()
+        shutil.rmtree(self.scratch, ignore_errors=True)
+
+    def __enter__(self) -> "BlenderSession":
+        return self
