@@ -3,6 +3,9 @@
 Photo and render differ in light, exposure and texture resolution, so they are compared by their
 edges: the normalised cross-correlation (NCC) of gradient magnitudes, where the render saw the
 mesh. The integer shift within +-``MAX_SHIFT_PX`` that maximises it says how far off the pose is.
+A best shift of one pixel is within the test's own step: poses from a real SfM, good to a fraction
+of a pixel, often show one (see the COLMAP trial in the README); ``MISREGISTERED_PX`` or more is a
+misregistered frame.
 """
 
 from __future__ import annotations
@@ -13,6 +16,13 @@ import cv2
 import numpy as np
 
 MAX_SHIFT_PX = 5
+MISREGISTERED_PX = 2
+
+
+def offset_px(alignment: dict[str, object]) -> int:
+    """How far (the larger axis, pixels) a stored alignment's best shift is from zero."""
+    dx, dy = alignment["shift_px"]  # type: ignore[misc]
+    return max(abs(int(dx)), abs(int(dy)))
 
 
 @dataclass(frozen=True)

@@ -180,6 +180,16 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def alignment_line(shifted: list[int], misregistered: list[int]) -> str:
+    """Shots off by 2 px or more are misregistered; a 1 px best shift is within the test's step."""
+    near = len(shifted) - len(misregistered)
+    within = f"{near} line up best 1 px off (within the test's 1 px step)" if near else ""
+    if not misregistered:
+        return within or "no shot looks shifted against its photo"
+    return (f"{len(misregistered)} shots look misregistered, 2 px or more off their photos (first index "
+            f"{misregistered[0]}: see shift_px in its JSON)" + (f"; {within}" if within else ""))
+
+
 def report(summary: Any) -> str:
     """The end-of-job summary: what was written, and how rejection shaped the poses (or the photos align)."""
     s, cfg = summary.stats, summary.manifest["config"]
@@ -188,8 +198,7 @@ def report(summary: Any) -> str:
              f"rendered {summary.rendered_now} now in {summary.seconds:.1f} s ({per_frame:.3f} s per frame)")
     if summary.manifest.get("kind") == "twin":
         a = s["alignment"]
-        shifted = (f"{len(a['shifted'])} shots look shifted against their photos (first index {a['shifted'][0]}: "
-                   "see shift_px in its JSON)" if a["shifted"] else "no shot looks shifted against its photo")
+        shifted = alignment_line(a["shifted"], a["misregistered"])
         aligned = (f"photo/render gradient NCC median {a['ncc_median']:.3f}, min {a['ncc_min']:.3f}; {shifted}"
                    if s["photos"] else "no photos found: nothing to align")
         return "\n".join([wrote, f"{s['shots']} shots, {s['photos']} with their photo; depth on "

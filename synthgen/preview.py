@@ -22,6 +22,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from synthgen.alignment import MISREGISTERED_PX, offset_px
 from synthgen.camera import Distortion, Intrinsics, rays_through
 from synthgen.config import RenderConfig, checked, intrinsics_of
 from synthgen.dataset.reader import Sample, decode_sample, iter_shard_members, iter_shard_meta, open_dataset
@@ -278,11 +279,13 @@ def draw_twin(png: str | Path, title: str, metas: list[dict[str, Any]], samples:
         im = ax.imshow(terrain[0], extent=terrain[1], cmap="gist_earth", interpolation="bilinear")
         fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02, label="ground height [m]")
     pos = np.array([np.asarray(m["T_world_from_cam"])[:3, 3] for m in metas])
-    shifted = np.array([m["alignment"] is not None and m["alignment"]["shift_px"] != [0, 0] for m in metas])
+    offsets = np.array([offset_px(m["alignment"]) if m["alignment"] is not None else 0 for m in metas])
+    shifted = offsets >= MISREGISTERED_PX
     ax.scatter(pos[~shifted, 0], pos[~shifted, 1], s=10, c="red", edgecolors="white", linewidths=0.3, zorder=3,
                label="shot")
     if shifted.any():
-        ax.scatter(pos[shifted, 0], pos[shifted, 1], s=30, marker="x", c="yellow", zorder=4, label="looks shifted")
+        ax.scatter(pos[shifted, 0], pos[shifted, 1], s=30, marker="x", c="yellow", zorder=4,
+                   label=f"{MISREGISTERED_PX}+ px off its photo")
     ax.legend(fontsize=7)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -298,8 +301,8 @@ def draw_twin(png: str | Path, title: str, metas: list[dict[str, Any]], samples:
         ax.text(0.5, 0.5, "no photo beside a render yet", ha="center", va="center", transform=ax.transAxes)
         ax.set_axis_off()
     ax.hist(ncc, bins=np.linspace(-0.2, 1.0, 25), color="tab:green")
-    ax.set_title(f"photo/render gradient NCC ({len(ncc)} photos)\n{int(shifted.sum())} shots look shifted",
-                 fontsize=9)
+    ax.set_title(f"photo/render gradient NCC ({len(ncc)} photos)\nbest shift {MISREGISTERED_PX}+ px: "
+                 f"{int(shifted.sum())}, 1 px: {int((offsets == 1).sum())}", fontsize=9)
     if samples:
         sheet = fig.add_gridspec(len(samples), 4, left=0.01, right=0.975, bottom=0.01,
                                  top=1 - top_frac - 0.05 / h_in, wspace=0.15, hspace=0.3)

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from synthgen.alignment import MISREGISTERED_PX, offset_px
 from synthgen.camera import Intrinsics
 from synthgen.config import RenderConfig, radar_of
 from synthgen.dataset.codec import encode_depth_exr, encode_json, encode_normal_exr, encode_npy, encode_png
@@ -142,7 +143,7 @@ def twin_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
     """A twin dataset's summary: how much of each photo has depth, and how well photos and renders align."""
     valid = np.array([m["valid_fraction"] for m in metas])
     aligned = [m for m in metas if m["alignment"] is not None]
-    shifted = sorted(m["index"] for m in aligned if m["alignment"]["shift_px"] != [0, 0])
+    offsets = {m["index"]: offset_px(m["alignment"]) for m in aligned}
     ncc = np.array([m["alignment"]["ncc"] for m in aligned])
     return {
         "shots": len(metas),
@@ -150,5 +151,6 @@ def twin_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
         "valid_fraction": {"mean": float(valid.mean()), "min": float(valid.min())},
         "alignment": {"ncc_median": float(np.median(ncc)) if len(ncc) else None,
                       "ncc_min": float(ncc.min()) if len(ncc) else None,
-                      "shifted": shifted},
+                      "shifted": sorted(i for i, o in offsets.items() if o > 0),
+                      "misregistered": sorted(i for i, o in offsets.items() if o >= MISREGISTERED_PX)},
     }

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from synthgen.alignment import align
+from synthgen.cli import alignment_line
+from synthgen.records import twin_distribution
 
 
 def grad(rgb: np.ndarray) -> np.ndarray:
@@ -42,3 +44,16 @@ def test_every_shift_is_scored_as_the_direct_sum(shift):
 def test_nothing_to_compare_gives_zeros():
     img = np.zeros((40, 50, 3), np.uint8)
     assert align(img, img, np.zeros((40, 50), bool)).as_dict() == {"ncc": 0.0, "shift_px": [0, 0], "best_ncc": 0.0}
+
+
+def test_the_summary_tells_a_pixel_step_from_a_misregistered_shot():
+    shifts = {0: [0, 0], 1: [1, 0], 2: [-1, 1], 3: [0, -3], 4: [5, 2]}
+    metas = [{"index": i, "valid_fraction": 1.0, "alignment": {"ncc": 0.5, "shift_px": s, "best_ncc": 0.9}}
+             for i, s in shifts.items()]
+    a = twin_distribution(metas)["alignment"]
+    assert a["shifted"] == [1, 2, 3, 4] and a["misregistered"] == [3, 4]
+    assert alignment_line(a["shifted"], a["misregistered"]) == (
+        "2 shots look misregistered, 2 px or more off their photos (first index 3: see shift_px in its JSON); "
+        "2 line up best 1 px off (within the test's 1 px step)")
+    assert alignment_line([1], []) == "1 line up best 1 px off (within the test's 1 px step)"
+    assert alignment_line([], []) == "no shot looks shifted against its photo"

@@ -262,7 +262,7 @@ def test_alignment_is_exact_for_true_poses_and_reports_a_turned_one(each_format)
         else:
             assert a["shift_px"] == [0, 0] and a["ncc"] > 0.99, a
     stats = open_dataset(flight["out"]).manifest["stats"]
-    assert stats["alignment"]["shifted"] == [SHIFTED] and stats["photos"] == 4
+    assert stats["alignment"]["shifted"] == stats["alignment"]["misregistered"] == [SHIFTED] and stats["photos"] == 4
 
 
 def test_the_photo_is_kept_beside_the_render(flight):
