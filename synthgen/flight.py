@@ -8,6 +8,7 @@ render line up. Every shot is rendered; none is rejected.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import sys
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from typing import Callable
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from synthgen.alignment import align
 from synthgen.calibration import CameraCalibration
@@ -33,6 +35,7 @@ from synthgen.visibility import BACKGROUND_DEPTH
 SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 45.0, 180.0  # lit shading of a flight without a sun setting
 PHOTO_SUFFIXES = {".jpg": "photo.jpg", ".jpeg": "photo.jpg", ".png": "photo.png"}
 JPEG_QUALITY = 95
+EXIF_ORIENTATION = 0x0112
 
 
 @dataclass(frozen=True)
@@ -90,7 +93,11 @@ def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     n = len(recon.shots) if config.n == 0 else config.n
     if n > len(recon.shots):
         raise SynthgenError(f"--n {config.n}: {config.poses} holds only {len(recon.shots)} shots")
-    missing = [s.name for s in recon.shots[:n] if photo_path(s, config) is None]
+    photos = [(s, photo_path(s, config)) for s in recon.shots[:n]]
+    for shot, path in photos:
+        if path is not None:
+            check_photo_size(path, shot)
+    missing = [s.name for s, path in photos if path is None]
     if missing:
         print(f"synthgen: warning: {len(missing)} of {n} photos not found (first {missing[0]}); those shots are "
               "rendered without a photo" + ("" if config.images else ": give --images DIR"), file=sys.stderr)
@@ -106,10 +113,36 @@ def photo_path(shot: Shot, config: RenderConfig) -> Path | None:
     return next((p for p in candidates if p.is_file() and p.suffix.lower() in PHOTO_SUFFIXES), None)
 
 
+def check_photo_size(path: Path, shot: Shot) -> None:
+    """The photo must be its camera's picture: its stored size, or that scaled (within a pixel's rounding).
+    Stored, not as an EXIF orientation turns it: SfM tools calibrate the stored pixels."""
+    try:
+        with Image.open(path) as img:
+            w, h = img.size
+    except OSError:
+        raise SynthgenError(f"cannot read photo {path}") from None
+    W, H = shot.intrinsics.width, shot.intrinsics.height
+    if abs(w * H - h * W) > max(W, H):
+        raise SynthgenError(f"photo {path} is {w}x{h} (as stored), but the camera of shot {shot.name} is {W}x{H}: "
+                            "not this shot's photo, or turned by another tool (synthgen, like OpenSfM and COLMAP, "
+                            "reads the stored pixels and leaves an EXIF orientation unapplied)")
+
+
+def exif_orientation(data: bytes) -> int:
+    """A photo's EXIF orientation tag (1, as stored, when it has none)."""
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            return int(img.getexif().get(EXIF_ORIENTATION, 1))
+    except (OSError, ValueError):
+        return 1
+
+
 def photo_member(path: Path, intr: Intrinsics) -> tuple[str, bytes, np.ndarray]:
     """(suffix, bytes, RGB pixels) of a photo at the job's size: the file's own bytes when no resize is needed.
 
-    A resize maps pixel centres as K is scaled ((u + 0.5) s - 0.5): INTER_AREA for a reduction.
+    A resize maps pixel centres as K is scaled ((u + 0.5) s - 0.5): INTER_AREA for a reduction. A photo
+    with an EXIF orientation is encoded afresh without it, so that no reader turns what the camera
+    model describes.
     """
     data = path.read_bytes()
     try:
@@ -118,9 +151,11 @@ def photo_member(path: Path, intr: Intrinsics) -> tuple[str, bytes, np.ndarray]:
         raise SynthgenError(f"cannot decode photo {path}") from None
     suffix = PHOTO_SUFFIXES[path.suffix.lower()]
     if rgb.shape[:2] == (intr.height, intr.width):
-        return suffix, data, rgb
-    shrink = rgb.shape[1] > intr.width
-    rgb = cv2.resize(rgb, (intr.width, intr.height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_CUBIC)
+        if exif_orientation(data) == 1:
+            return suffix, data, rgb
+    else:
+        shrink = rgb.shape[1] > intr.width
+        rgb = cv2.resize(rgb, (intr.width, intr.height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_CUBIC)
     if suffix == "photo.png":
         return suffix, encode_png(rgb), rgb
     ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])

@@ -9,6 +9,7 @@ independent trimesh ray cast through OpenCV's own undistortion of each pixel cen
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import shutil
@@ -19,6 +20,7 @@ import cv2
 import numpy as np
 import pytest
 import trimesh
+from PIL import Image
 
 from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.dataset.verify import verify
@@ -413,21 +415,31 @@ def test_a_dry_run_of_a_flight_maps_its_shots_without_rendering(flight, tmp_path
     assert "fills 100% of a view on average (min 100%)" in done.stderr, done.stderr
 
 
-def test_jpeg_photos_are_kept_as_they_are_or_resized_as_jpeg(flight, tmp_path):
-    """Drone photos are JPEGs: at their own size the member is the file's bytes; resized, a JPEG again."""
-    images = tmp_path / "jpeg"
+def jpeg_flight(flight, folder: Path, orientation: int | None = None) -> tuple[Path, Path]:
+    """(model, images) of the flight with its photos as JPEGs (written by Pillow, with an EXIF orientation
+    tag when given: the stored pixels stay the camera's)."""
+    images = folder / "jpeg"
     images.mkdir()
     for png in sorted(flight["images"].glob("*.png")):
-        ok, buf = cv2.imencode(".jpg", cv2.imread(str(png)), [cv2.IMWRITE_JPEG_QUALITY, 92])
-        assert ok
-        (images / png.with_suffix(".jpg").name).write_bytes(buf.tobytes())
-    (tmp_path / "model").mkdir()
+        img = Image.open(png)
+        exif = img.getexif()
+        if orientation is not None:
+            exif[0x0112] = orientation
+        img.save(images / png.with_suffix(".jpg").name, "JPEG", quality=92, exif=exif)
+    model = folder / "model"
+    model.mkdir()
     for name in ("cameras.txt", "points3D.txt"):
-        shutil.copy(flight["model"] / name, tmp_path / "model" / name)
-    (tmp_path / "model" / "images.txt").write_text((flight["model"] / "images.txt").read_text().replace(".png", ".jpg"))
+        shutil.copy(flight["model"] / name, model / name)
+    (model / "images.txt").write_text((flight["model"] / "images.txt").read_text().replace(".png", ".jpg"))
+    return model, images
+
+
+def test_jpeg_photos_are_kept_as_they_are_or_resized_as_jpeg(flight, tmp_path):
+    """Drone photos are JPEGs: at their own size the member is the file's bytes; resized, a JPEG again."""
+    model, images = jpeg_flight(flight, tmp_path)
     for size, out in ((None, "full"), (W // 2, "half")):
         args = ["--width", str(size)] if size else []
-        done = run_cli("render", "--mesh", str(flight["mesh"]), "--poses", str(tmp_path / "model"), "--images",
+        done = run_cli("render", "--mesh", str(flight["mesh"]), "--poses", str(model), "--images",
                        str(images), "--out", str(tmp_path / out), "--device", "cpu", "--quiet", "--n", "2", *args)
         assert done.returncode == 0, done.stderr
         for key, members in iter_shard_members(open_dataset(tmp_path / out).shard_paths[0]):
@@ -437,3 +449,34 @@ def test_jpeg_photos_are_kept_as_they_are_or_resized_as_jpeg(flight, tmp_path):
         for s in open_dataset(tmp_path / out).iter_samples():
             assert s.photo.shape == s.rgb.shape
             assert s.meta["alignment"]["shift_px"] == [0, 0] and s.meta["alignment"]["ncc"] > 0.9, s.meta["alignment"]
+
+
+def test_an_exif_orientation_is_not_applied_and_not_kept(flight, tmp_path):
+    """A photo tagged "rotate 90" (EXIF 6) holds the pixels the reconstruction calibrated, as OpenSfM and
+    COLMAP read them: it renders aligned, and its member is written without the tag, so that a reader that
+    applies tags (OpenCV's default) gets the same pixels."""
+    model, images = jpeg_flight(flight, tmp_path, orientation=6)
+    assert cv2.imread(str(images / "IMG_0000.jpg")).shape == (W, H, 3)  # what a tag-applying reader sees
+    done = run_cli("render", "--mesh", str(flight["mesh"]), "--poses", str(model), "--images", str(images),
+                   "--out", str(tmp_path / "twin"), "--device", "cpu", "--quiet", "--n", "2")
+    assert done.returncode == 0, done.stderr
+    for key, members in iter_shard_members(open_dataset(tmp_path / "twin").shard_paths[0]):
+        data = members["photo.jpg"]
+        assert Image.open(io.BytesIO(data)).getexif().get(0x0112, 1) == 1
+        assert cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR).shape == (H, W, 3)
+    for s in open_dataset(tmp_path / "twin").iter_samples():
+        assert s.photo.shape == (H, W, 3)
+        assert s.meta["alignment"]["shift_px"] == [0, 0] and s.meta["alignment"]["ncc"] > 0.9, s.meta["alignment"]
+
+
+def test_a_photo_of_another_shape_than_its_camera_is_refused(flight, tmp_path):
+    """A photo turned by another tool (stored 72 x 96 for a 96 x 72 camera) is not this camera's picture."""
+    images = tmp_path / "images"
+    shutil.copytree(flight["images"], images)
+    turned = cv2.rotate(cv2.imread(str(images / "IMG_0001.png")), cv2.ROTATE_90_CLOCKWISE)
+    cv2.imwrite(str(images / "IMG_0001.png"), turned)
+    done = run_cli("render", "--mesh", str(flight["mesh"]), "--poses", str(flight["model"]), "--images", str(images),
+                   "--out", str(tmp_path / "twin"), "--device", "cpu", "--quiet")
+    assert done.returncode == 1, done.stderr
+    assert f"IMG_0001.png is {H}x{W} (as stored), but the camera of shot IMG_0001.png is {W}x{H}" in done.stderr
+    assert not (tmp_path / "twin").exists()

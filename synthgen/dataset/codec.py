@@ -39,8 +39,9 @@ def encode_png(rgb: np.ndarray) -> bytes:
 
 
 def decode_png(data: bytes) -> np.ndarray:
-    """PNG (or JPEG: real photos) bytes -> HxWx3 uint8 RGB."""
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    """PNG (or JPEG: real photos) bytes -> HxWx3 uint8 RGB, the pixels as stored: an EXIF orientation
+    is not applied, as OpenSfM and COLMAP read photos (their cameras' width and height are the stored ones)."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise SynthgenError("cannot decode image (corrupted data)")
     return np.ascontiguousarray(img[:, :, ::-1])
