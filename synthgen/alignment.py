@@ -11,6 +11,7 @@ misregistered frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -19,9 +20,9 @@ MAX_SHIFT_PX = 5
 MISREGISTERED_PX = 2
 
 
-def offset_px(alignment: dict[str, object]) -> int:
+def offset_px(alignment: dict[str, Any]) -> int:
     """How far (the larger axis, pixels) a stored alignment's best shift is from zero."""
-    dx, dy = alignment["shift_px"]  # type: ignore[misc]
+    dx, dy = alignment["shift_px"]
     return max(abs(int(dx)), abs(int(dy)))
 
 

@@ -13,7 +13,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -60,7 +60,7 @@ def read_flight(config: RenderConfig, mesh: Mesh, caster: RayCaster, report: boo
     return recon
 
 
-def _fields(intr: Intrinsics) -> dict[str, object]:
+def _fields(intr: Intrinsics) -> dict[str, Any]:
     return {f.name: getattr(intr, f.name) for f in dataclasses.fields(Intrinsics)}
 
 

@@ -4,28 +4,29 @@ the calibrated shots of a real flight. The shard loop renders whatever the sourc
 
 from __future__ import annotations
 
-from typing import Callable, Protocol
+from typing import Any, Callable, Protocol, TypeVar
 
 from synthgen import flight
 from synthgen.config import RenderConfig
 from synthgen.mesh import Mesh
 from synthgen.pose_search import PoseSearch
-from synthgen.poses import Pose
-from synthgen.render.session import Frame
+from synthgen.render.session import Frame, View
+
+P = TypeVar("P", bound=View)
 
 
-class PoseSource(Protocol):
+class PoseSource(Protocol[P]):
     @property
     def rejected(self) -> int:
         """Poses turned down so far (before or after rendering), for the progress bar."""
 
-    def first(self, index: int) -> Pose:
+    def first(self, index: int) -> P:
         """The first pose to render for sample ``index``."""
 
-    def redo(self, pose: Pose, frame: Frame) -> Pose | None:
+    def redo(self, pose: P, frame: Frame) -> P | None:
         """None to keep ``frame``; else the pose to render for that sample instead."""
 
-    def encoder(self, pose: Pose) -> Callable[[Frame], dict[str, bytes]]:
+    def encoder(self, pose: P) -> Callable[[Frame], dict[str, bytes]]:
         """Called once a frame is kept: what turns it into the sample's members (run on the writer thread)."""
 
 
@@ -34,5 +35,7 @@ def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     return flight.configured(config, mesh) if config.poses else config
 
 
-def pose_source(config: RenderConfig, mesh: Mesh) -> PoseSource:
-    return flight.FlightSource(config, mesh) if config.poses else PoseSearch.for_mesh(config, mesh)
+def pose_source(config: RenderConfig, mesh: Mesh) -> PoseSource[Any]:
+    """The job's source: a flight's shots (``--poses``), else the random search."""
+    source: PoseSource[Any] = flight.FlightSource(config, mesh) if config.poses else PoseSearch.for_mesh(config, mesh)
+    return source

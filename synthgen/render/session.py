@@ -6,14 +6,13 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from synthgen.camera import Intrinsics, blender_camera, blender_matrix_world, camera_shader, y_stretch
 from synthgen.dataset.codec import linear_to_srgb8, read_exr_channels
 from synthgen.errors import SynthgenError
-from synthgen.poses import Pose
 from synthgen.render.process import WorkerProcess
 from synthgen.visibility import BACKGROUND_DEPTH
 
@@ -21,6 +20,25 @@ RAY_CACHE = 4  # cameras whose pixel rays a session keeps (more than the frames 
 NORMAL_AOV = "synthgen_true_normal"  # the colour AOV the worker writes geometric normals to (world space)
 # The scene template (blend_scenes/ at the top of a checkout); without it the worker builds the same scene.
 TEMPLATE = Path(__file__).resolve().parents[2] / "blend_scenes" / "synthgen_template.blend"
+
+
+class View(Protocol):
+    """What the renderer needs of a pose (the random search's ``Pose``, a flight's ``ShotPose``)."""
+
+    @property
+    def index(self) -> int: ...
+
+    @property
+    def attempt(self) -> int: ...
+
+    @property
+    def T_local_from_cam(self) -> np.ndarray: ...  # 4x4, OpenCV camera axes, the mesh's recentred frame
+
+    @property
+    def sun_direction(self) -> np.ndarray: ...
+
+    @property
+    def intrinsics(self) -> Intrinsics | None: ...  # None: the job's camera
 
 
 @dataclass(frozen=True)
@@ -129,7 +147,7 @@ class BlenderSession(WorkerProcess):
         # Frames pass through local temp space, not the dataset's disk: a full dataset disk then
         # fails in synthgen's own writes, with a clear message, rather than inside Blender.
         self.scratch = Path(tempfile.mkdtemp(prefix="synthgen-frames-"))
-        self._pending: list[tuple[Pose, Path, Intrinsics]] = []
+        self._pending: list[tuple[View, Path, Intrinsics]] = []
         self._camera = spec.intrinsics  # what the worker's camera is now
         self._rays: dict[Intrinsics, np.ndarray] = {}
         self.info = self.call(spec.setup_request())
@@ -143,7 +161,7 @@ class BlenderSession(WorkerProcess):
             self._rays[intr] = intr.pixel_rays()
         return self._rays[intr]
 
-    def submit(self, pose: Pose) -> None:
+    def submit(self, pose: View) -> None:
         """Queue a frame; a pose with intrinsics of its own (a flight's shot) gets its camera first."""
         path = self.scratch / f"frame-{pose.index:09d}-{pose.attempt}.exr"
         intr = pose.intrinsics or self.spec.intrinsics
@@ -167,7 +185,7 @@ class BlenderSession(WorkerProcess):
     def pending(self) -> int:
         return len(self._pending)
 
-    def receive(self) -> tuple[Pose, Frame]:
+    def receive(self) -> tuple[View, Frame]:
         """The oldest submitted frame, decoded; its scratch file is removed."""
         pose, path, intr = self._pending.pop(0)
         self.answer()

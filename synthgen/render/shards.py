@@ -18,8 +18,7 @@ from synthgen.mesh import Mesh, load_mesh
 from synthgen.meshio import warn_all
 from synthgen.output import output_error
 from synthgen.pose_source import pose_source
-from synthgen.poses import Pose
-from synthgen.render.session import BlenderSession, Frame, SceneSpec
+from synthgen.render.session import BlenderSession, Frame, SceneSpec, View
 
 IN_FLIGHT = 2  # frames queued in Blender at once: the host prepares one while Blender renders one
 
@@ -52,7 +51,7 @@ def render_shards(config: RenderConfig, shards: Iterable[int], blender: str | No
     # Lazy: a shard another process packed in the meantime is skipped when its turn comes.
     todo = (i for s in shards if not writer.is_packed(s) for i in writer.ranges[s] if not writer.is_staged(i))
 
-    def submit_next(session: BlenderSession | None) -> Pose | None:
+    def submit_next(session: BlenderSession | None) -> View | None:
         i = next(todo, None)
         if i is None:
             return None
