@@ -12,6 +12,7 @@ import multiprocessing as mp
 import os
 import queue as queue_mod
 import re
+import secrets
 import socket
 import sys
 import traceback
@@ -133,11 +134,17 @@ def _start_ray(ray: Any, address: str | None, workers: int) -> None:
     None or ``local`` (as Ray spells it).
 
     The private instance ignores any cluster on this machine (``ray start --head``, or the address
-    file a killed one leaves in /tmp/ray): a job never lands on someone else's cluster unasked.
+    file a killed one leaves in /tmp/ray): a job never lands on someone else's cluster unasked. It
+    gets a random token of its own (Ray >= 2.59 authenticates local instances) unless
+    ``RAY_AUTH_TOKEN`` is set; ``render_on_ray`` restores the environment when it shuts Ray down.
+    Joining a cluster uses the token Ray finds (``RAY_AUTH_TOKEN``, ``RAY_AUTH_TOKEN_PATH`` or
+    ``~/.ray/auth_token``).
     Failing to start or to connect is one SynthgenError line.
     """
     options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR"}
     if address in (None, "local"):
+        if not os.environ.get("RAY_AUTH_TOKEN"):  # Ray >= 2.59 would write one into ~/.ray, and say so
+            os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
         try:
             ray.init(address="local", num_cpus=workers, **options)
         except (OSError, RuntimeError, ValueError) as exc:
@@ -180,9 +187,10 @@ def render_on_ray(config: RenderConfig, shards: list[int], workers: int, blender
     except ImportError:
         raise SynthgenError("--backend ray needs Ray: pip install 'synthgen[ray]'") from None
     started = not ray.is_initialized()
-    if started:
-        _start_ray(ray, address or os.environ.get("RAY_ADDRESS") or None, workers)
+    token = os.environ.get("RAY_AUTH_TOKEN")
     try:
+        if started:
+            _start_ray(ray, address or os.environ.get("RAY_ADDRESS") or None, workers)
         events = Queue()
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         shard_of = {task.remote(config, s, blender, events): s for s in shards}
@@ -207,3 +215,7 @@ def render_on_ray(config: RenderConfig, shards: list[int], workers: int, blender
     finally:
         if started:
             ray.shutdown()
+            if token is None:
+                os.environ.pop("RAY_AUTH_TOKEN", None)
+            else:
+                os.environ["RAY_AUTH_TOKEN"] = token

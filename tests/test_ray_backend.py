@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import re
+import secrets
 import shutil
 import signal
 import socket
@@ -63,8 +64,11 @@ def kill_ray(tmpdir: str) -> None:
 def ray_env():
     """Environment for synthgen and ``ray start`` with a private Ray temp dir, cleaned up afterwards."""
     tmp = tempfile.mkdtemp(prefix="sgray-", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
-    env = {**os.environ, "RAY_TMPDIR": tmp, "RAY_USAGE_STATS_ENABLED": "0", "PYTHONPATH": str(REPO)}
-    env.pop("RAY_ADDRESS", None)
+    home = Path(tmp) / "home"  # Ray >= 2.59 keeps its token in ~/.ray: a home of the test's own
+    home.mkdir()
+    env = {**os.environ, "RAY_TMPDIR": tmp, "RAY_USAGE_STATS_ENABLED": "0", "PYTHONPATH": str(REPO), "HOME": str(home)}
+    for name in ("RAY_ADDRESS", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):
+        env.pop(name, None)
     yield env
     kill_ray(tmp)
     leftover = ray_processes(tmp)
@@ -78,7 +82,9 @@ def cli(env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
 
 
 def start_cluster(env: dict[str, str]) -> int:
-    """``ray start --head`` of 2 CPUs on a free port; returns the port."""
+    """``ray start --head`` of 2 CPUs on a free port; returns the port. The cluster's token goes into
+    ``env`` (Ray >= 2.61 authenticates every cluster), as a user puts it on every node and client."""
+    env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     with socket.socket() as s:
         s.bind(("", 0))
         port = s.getsockname()[1]
@@ -162,7 +168,8 @@ def test_failing_task_names_its_shard_and_blender_log(ray_env, tmp_path):
     assert result.returncode == 1
     m = re.fullmatch(r"synthgen: error: Ray task for shard-(\d{6}) failed: Blender exited unexpectedly "
                      rf"\(see {re.escape(str(out))}/\.synthgen/logs/blender-shard(\d{{6}})\.log\)\n", result.stderr)
-    assert m and m[1] == m[2], result.stderr
+    assert m and m[1] == m[2], result.stderr  # the whole of stderr: nothing from Ray about tokens
+    assert not (Path(ray_env["HOME"]) / ".ray").exists()  # the private instance's token stays in the job
     assert "fake-blender: not Blender" in (out / ".synthgen" / "logs" / f"blender-shard{m[1]}.log").read_text()
 
 
