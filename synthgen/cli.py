@@ -181,13 +181,15 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def alignment_line(shifted: list[int], misregistered: list[int]) -> str:
-    """Shots off by 2 px or more are misregistered; a 1 px best shift is within the test's step."""
+    """Shots ``MISREGISTERED_PX`` or more off are misregistered; a 1 px best shift is within the test's step."""
+    from synthgen.alignment import MISREGISTERED_PX
+
     near = len(shifted) - len(misregistered)
     within = f"{near} line up best 1 px off (within the test's 1 px step)" if near else ""
     if not misregistered:
         return within or "no shot looks shifted against its photo"
-    return (f"{len(misregistered)} shots look misregistered, 2 px or more off their photos (first index "
-            f"{misregistered[0]}: see shift_px in its JSON)" + (f"; {within}" if within else ""))
+    return (f"{len(misregistered)} shots look misregistered, {MISREGISTERED_PX} px or more off their photos "
+            f"(first index {misregistered[0]}: see shift_px in its JSON)" + (f"; {within}" if within else ""))
 
 
 def report(summary: Any) -> str:

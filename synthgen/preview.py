@@ -302,7 +302,7 @@ def draw_twin(png: str | Path, title: str, metas: list[dict[str, Any]], samples:
         ax.set_axis_off()
     ax.hist(ncc, bins=np.linspace(-0.2, 1.0, 25), color="tab:green")
     ax.set_title(f"photo/render gradient NCC ({len(ncc)} photos)\nbest shift {MISREGISTERED_PX}+ px: "
-                 f"{int(shifted.sum())}, 1 px: {int((offsets == 1).sum())}", fontsize=9)
+                 f"{int(shifted.sum())}, 1 px: {int(((offsets > 0) & ~shifted).sum())}", fontsize=9)
     if samples:
         sheet = fig.add_gridspec(len(samples), 4, left=0.01, right=0.975, bottom=0.01,
                                  top=1 - top_frac - 0.05 / h_in, wspace=0.15, hspace=0.3)
