@@ -49,6 +49,9 @@ ALONE = {
     "vignetting": CameraEffects(vignetting=(-0.3, 0.05)),
     "noise": CameraEffects(noise_gain=5e-4, read_noise=2e-3),
     "response (gamma)": CameraEffects(response="gamma", gamma=2.2),
+    "response (measured table)": CameraEffects(
+        response="table", response_table=((0, 0), (0.1, 0.3), (0.5, 0.75), (1, 1))
+    ),
     "blur": CameraEffects(blur_sigma_px=0.8),
     "jpeg": CameraEffects(jpeg_quality=90),
 }

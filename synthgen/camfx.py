@@ -12,12 +12,13 @@ camera would have written, in this order (each step optional):
    needed; or ``cos4``: cos^4 of the angle between the pixel's ray (through the lens model) and the axis;
 4. sensor noise, Poisson-Gaussian in linear light (Foi et al., "Practical Poissonian-Gaussian noise
    modeling and fitting for single-image raw-data", IEEE TIP 2008): y = x + sqrt(a x + b) z, z ~ N(0, 1)
-   (``standard_normal``: 16-bit uniforms through the inverse normal CDF),
+   (``standard_normal``: 8-bit uniforms through the inverse normal CDF),
    a = ``noise_gain`` (variance per unit signal: 1 / the electrons of full scale), b = ``read_noise``^2;
    the Gaussian form of the Poisson term (its variance exact; its shape exact within a few per cent of a
    sigma above ~20 electrons, where every camera here works), then clipped to [0, 1] (saturation);
 5. the camera's response (``srgb``, ``gamma`` or a measured ``response_table``), then 8-bit quantisation
-   (one table lookup: linear quantised to 16 bits, then the 8-bit code of the response there);
+   (``encode_8bit``: sRGB and gammas evaluated per pixel in float32, rounded to the nearest code; a
+   table by one lookup, linear quantised to 16 bits, then the 8-bit code of the response there);
 6. optical blur: a Gaussian of ``blur_sigma_px`` or a measured ``psf`` (on the 8-bit image, as the
    issue orders it: after the noise, which it therefore smooths too, as a camera's own processing does);
 7. JPEG at ``jpeg_quality`` (OpenCV's libjpeg, 4:2:0), decoded again: the sample's rgb member stays a
@@ -49,7 +50,8 @@ from synthgen.yamlfile import read_yaml
 CAMFX_STREAM = 0x43414D58  # "CAMX": each sample's camera effects draw from their own stream
 RESPONSES = ("srgb", "gamma", "table")
 LUT_LEVELS = 65536  # linear light is quantised to 16 bits before the response's 8-bit lookup
-NORMAL_LEVELS = 65536  # the noise's normal deviates: 16-bit uniforms through the inverse normal CDF
+NORMAL_LEVELS = 256  # the noise's normal deviates: 8-bit uniforms through the inverse normal CDF
+SRGB_TOE = 0.0031308  # IEC 61966-2-1: linear light at or below it is encoded by the straight segment
 
 Param = float | tuple[float, float]  # a value, or a range drawn per sample
 
@@ -120,8 +122,9 @@ def _lut(response: Response) -> np.ndarray:
 
     Every entry is ``_codes`` of its level, but only the levels near the table's 255 steps are
     evaluated: the response rises, so the table is a staircase, and code k starts where the response
-    reaches (k - 1/2) / 255, at the level its inverse gives (to a rounding error, far under the window).
-    A drawn gamma makes a new table every sample; this costs a tenth of evaluating all 65536 levels."""
+    reaches (k - 1/2) / 255, at the level its inverse gives (to a rounding error, far under the window):
+    a tenth of the cost of evaluating all 65536 levels. ``encode_8bit`` looks measured tables up here
+    (sRGB and gammas it evaluates per pixel); any rising response works."""
     start = response.decode((np.arange(1, 256) - 0.5) / 255.0) * (LUT_LEVELS - 1)
     start = np.clip(np.ceil(start), 0, LUT_LEVELS).astype(np.int64)
     steps = np.diff(np.concatenate([[0], start, [LUT_LEVELS]]))  # code k from start[k - 1] on
@@ -470,13 +473,17 @@ class Drawn:
         a = np.float32(self.noise_gain or 0.0)
         b = np.float32((self.read_noise or 0.0) ** 2)
         if rng is not None and (a > 0 or b > 0):
+            import cv2
+
             z = standard_normal(rng, lin.shape)
             sd = np.multiply(lin, a)  # a >= 0: max(lin, 0) a = max(lin a, 0)
-            np.maximum(sd, 0.0, out=sd)
+            # OpenCV's threshold (max with 0), sqrt, product and sum: IEEE single precision as numpy's,
+            # in a half to a tenth of the time.
+            cv2.threshold(sd, 0.0, 0.0, cv2.THRESH_TOZERO, dst=sd)
             sd += b
-            np.sqrt(sd, out=sd)
-            np.multiply(sd, z, out=z)
-            lin += z
+            cv2.sqrt(sd, dst=sd)
+            cv2.multiply(sd, z, dst=z)
+            cv2.add(lin, z, dst=lin)
         return lin
 
     def still_motion(self, T_local_from_cam: np.ndarray) -> FrameMotion | None:
@@ -525,10 +532,7 @@ class Drawn:
                 blurred = motion_blur(lin, depth, intr, motion, self.exposure_time_s, self.readout_time_s)
                 lin = blurred.image
             lin = self.linear_stage(lin, intr, rng, gains_applied=True)
-            lin *= np.float32(LUT_LEVELS - 1)
-            lin += np.float32(0.5)
-            np.clip(lin, 0, LUT_LEVELS - 1, out=lin)
-            out = np.take(_lut(self.response), lin.astype(np.uint16), mode="clip")
+            out = encode_8bit(lin, self.response)
         out = blur(out, self.blur_sigma_px, self.psf)
         if self.jpeg_quality is not None:
             out = jpeg_round_trip(out, self.jpeg_quality)
@@ -537,26 +541,65 @@ class Drawn:
 
 # --------------------------------------------------------------------------------------------- the steps
 @functools.lru_cache(maxsize=1)
-def _normal_table() -> np.ndarray:
-    """The normal quantiles at the midpoints of 65536 equal bins, scaled to variance 1 (float32)."""
+def normal_table() -> np.ndarray:
+    """The normal quantiles at the midpoints of 256 equal bins, scaled to variance 1 (float32)."""
     nd = statistics.NormalDist()
     t = np.array([nd.inv_cdf((i + 0.5) / NORMAL_LEVELS) for i in range(NORMAL_LEVELS)])
     return (t / t.std()).astype(np.float32)
 
 
 def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    """float32 N(0, 1) deviates: 16 random bits each (little-endian, so any platform draws the same)
-    through the inverse normal CDF, a table lookup. Two and a half times cheaper here than numpy's
-    ziggurat; the tails stop at 4.3 sigma (1.7e-5 of the draws would lie beyond), nothing an 8-bit
-    image shows."""
+    """float32 N(0, 1) deviates: 8 random bits each through the inverse normal CDF, one OpenCV table
+    lookup (some seven times cheaper than numpy's ziggurat). Variance 1 exactly; 256 levels, so the
+    tails stop at 2.9 sigma (0.4 % of a Gaussian's draws lie beyond): noise at the scale of an 8-bit
+    code, where the levels' steps (at most 0.3 sigma, 0.03 sigma in the middle) are under one code."""
+    import cv2
+
     n = int(np.prod(shape))
-    if n % 4 == 0 and sys.byteorder == "little":
-        # The same bits as ``rng.bytes(2 * n)`` (which draws 32-bit halves of the same 64-bit outputs,
-        # low half first), some six times faster.
-        bits = rng.bit_generator.random_raw(n // 4).view("<u2")
+    if n % 8 == 0 and sys.byteorder == "little":
+        # The same bytes as ``rng.bytes(n)`` (which draws 32-bit halves of the same 64-bit outputs,
+        # low half first), several times faster.
+        bits = rng.bit_generator.random_raw(n // 8).view(np.uint8)
     else:
-        bits = np.frombuffer(rng.bytes(2 * n), dtype="<u2")
-    return np.take(_normal_table(), bits, mode="clip").reshape(shape)  # "clip": no bounds check (16-bit)
+        bits = np.frombuffer(rng.bytes(n), dtype=np.uint8)
+    return cv2.LUT(bits.reshape(n, 1), normal_table()).reshape(shape)
+
+
+def _power(x: np.ndarray, p: float) -> None:
+    """x^p in place for x >= 0: OpenCV's log and exp (log 0 = -inf, exp -inf = 0), a third of pow's time."""
+    import cv2
+
+    cv2.log(x, dst=x)
+    x *= np.float32(p)
+    cv2.exp(x, dst=x)
+
+
+def encode_8bit(lin: np.ndarray, response: Response) -> np.ndarray:
+    """The 8-bit codes of the ``response`` at linear light ``lin`` (float32, clipped to [0, 1] here;
+    overwritten). sRGB and gammas in float32 per pixel (OpenCV's log and exp, within 2e-7 of the
+    curve), rounded to the nearest code, half to even: ``rint(255 encode(x))`` but where 255 encode(x)
+    lies within 1e-4 of a half. A measured table: linear quantised to 16 bits, then the table's code
+    there (``_lut``), one lookup."""
+    import cv2
+
+    if response.kind == "table":
+        lin *= np.float32(LUT_LEVELS - 1)
+        lin += np.float32(0.5)
+        cv2.threshold(lin, 0.0, 0.0, cv2.THRESH_TOZERO, dst=lin)  # clip to [0, 65535], as np.clip
+        cv2.threshold(lin, LUT_LEVELS - 1, 0.0, cv2.THRESH_TRUNC, dst=lin)
+        return np.take(_lut(response), lin.astype(np.uint16), mode="clip")
+    cv2.threshold(lin, 0.0, 0.0, cv2.THRESH_TOZERO, dst=lin)  # negatives (noise) to 0; above 1 saturates
+    if response.kind == "gamma":
+        _power(lin, 1 / response.gamma)
+        return cv2.convertScaleAbs(lin, alpha=255.0)
+    # sRGB: the straight segment, 12.92 x, up to SRGB_TOE (the scalar is a number: OpenCV's stubs want arrays)
+    toe = cv2.convertScaleAbs(lin, alpha=255.0 * 12.92)
+    mask = cv2.compare(lin, SRGB_TOE, cv2.CMP_LE)  # type: ignore[call-overload]
+    _power(lin, 1 / 2.4)
+    # 255 (1.055 x^(1/2.4) - 0.055), saturated; |.| of a negative only below 8.3e-4, inside the toe
+    out = cv2.convertScaleAbs(lin, alpha=255.0 * 1.055, beta=-255.0 * 0.055)
+    cv2.copyTo(toe, mask, dst=out)  # the toe where x <= SRGB_TOE (mask per channel)
+    return out
 
 
 def normalised_radius(intr: Intrinsics) -> np.ndarray:

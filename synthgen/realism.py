@@ -16,8 +16,9 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
    5 x 5 window, so that blur hardly moves them), L the render's linear light;
 2. blur: the Gaussian sigma that minimises the photo's squared difference from the blurred prediction;
 3. noise: on flat pixels, the residual's variance per level of linear signal against what a, b of the
-   Poisson-Gaussian law give after the response, quantisation and the blur (Gauss-Hermite quadrature of
-   the response over the noise; the blur divides the variance by the sum of its squared weights);
+   Poisson-Gaussian law give after the response, quantisation and the blur (the response's moments
+   over the 256 deviates the camera draws; the blur divides the variance by the sum of its squared
+   weights, and rounds to 8 bits once more);
 4. step 1 again with the noise's bias of the mean (E f(S + n) is not f(S)), then 2 and 3 again;
 0. first of all the JPEG quality, where the photos are JPEG: from their quantisation tables
    (``camfx.jpeg_quality_of``); steps 2 and 3 then compare the photo with the prediction through that
@@ -45,6 +46,7 @@ from synthgen.camfx import (
     intrinsics_of_meta,
     jpeg_quality_of,
     load_effects,
+    normal_table,
     normalised_radius,
     srgb_to_linear,
 )
@@ -57,8 +59,18 @@ FLAT_CODES = 2  # 8-bit codes, every channel
 NOISE_FLAT_CODES = 6  # the noise's residual is taken against the blurred prediction: near-flat will do
 HOLDOUT_EVERY = 4  # shots i with i % 4 == 3 are held out of the fit
 MAX_FIT_PIXELS = 200_000
-GH_NODES, GH_WEIGHTS = np.polynomial.hermite_e.hermegauss(41)  # E g(z), z ~ N(0, 1) = sum w g(x) / sqrt(2 pi)
-GH_WEIGHTS = GH_WEIGHTS / np.sqrt(2 * np.pi)
+
+
+def _deviates() -> tuple[np.ndarray, np.ndarray]:
+    """(values, weights) of the deviates z the camera's noise draws (``camfx.standard_normal``: 256
+    equally likely levels): E g(z) = sum w g(x) exactly for the noise synthgen applies, so the fitted
+    a and b give the photo's variance through synthgen's own camera (its tails stop at 2.9 sigma; a
+    Gaussian's would move the fitted a by some 3 % at the dark end of a steep response)."""
+    t = normal_table().astype(np.float64)
+    return t, np.full(len(t), 1.0 / len(t))
+
+
+NOISE_NODES, NOISE_WEIGHTS = _deviates()
 
 
 @dataclass(frozen=True)
@@ -255,11 +267,11 @@ def _noise_sd(S: np.ndarray, a: float, b: float) -> np.ndarray:
 
 
 def _moments(S: np.ndarray, gamma: float, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
-    """E and Var of the encoded value f(clip(S + n)), n ~ N(0, a S + b), by Gauss-Hermite quadrature."""
-    x = np.clip(S[:, None] + _noise_sd(S, a, b)[:, None] * GH_NODES[None, :], 0.0, 1.0)
+    """E and Var of the encoded value f(clip(S + n)), n = sqrt(a S + b) z, over the camera's deviates z."""
+    x = np.clip(S[:, None] + _noise_sd(S, a, b)[:, None] * NOISE_NODES[None, :], 0.0, 1.0)
     f = x ** (1.0 / gamma)
-    mean = f @ GH_WEIGHTS
-    var = (f**2) @ GH_WEIGHTS - mean**2
+    mean = f @ NOISE_WEIGHTS
+    var = (f**2) @ NOISE_WEIGHTS - mean**2
     return mean, np.maximum(var, 0.0)
 
 
@@ -387,10 +399,11 @@ def _fit_noise(shots: list[Shot], fit: Fit, bins: int = 24) -> tuple[float, floa
     level = np.array([S[which == i].mean() for i in range(bins)])
     var = np.array([R[which == i].var() for i in range(bins)])
     energy = _kernel_energy(fit.blur_sigma_px)
-    q = 1.0 / (12 * 255.0**2)  # rounding to 8 bits, before the blur
+    q = 1.0 / (12 * 255.0**2)  # rounding to 8 bits: before the blur, and of the blur's own 8-bit output
+    after = q if fit.blur_sigma_px > 0.05 and fit.jpeg_quality is None else 0.0
 
     def model(x: np.ndarray) -> np.ndarray:
-        return energy * (_moments(level, fit.gamma, x[0] ** 2, x[1] ** 2)[1] + q)
+        return energy * (_moments(level, fit.gamma, x[0] ** 2, x[1] ** 2)[1] + q) + after
 
     def residual(x: np.ndarray) -> np.ndarray:
         return np.log(model(x) / var)

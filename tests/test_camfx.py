@@ -20,6 +20,7 @@ from synthgen.camfx import (
     PRESETS,
     CameraEffects,
     Response,
+    encode_8bit,
     jpeg_quality_of,
     jpeg_round_trip,
     load_effects,
@@ -80,16 +81,31 @@ def test_noise_variance_in_the_8_bit_image():
 
 
 def test_normal_deviates_are_standard_normal():
-    """The noise's deviates against the standard library's normal distribution: moments and quantiles."""
+    """The noise's deviates against the standard library's normal distribution: moments, quantiles, the
+    largest distance between the two distribution functions (256 levels: a staircase of steps of 1/256,
+    so within 1/512 of the normal's, sampling aside), and the tails cut where the docs say (2.9 sigma)."""
     import statistics
 
+    nd = statistics.NormalDist()
     z = standard_normal(np.random.default_rng(0), (1000, 1000)).astype(np.float64)
     assert abs(z.mean()) < 0.003 and abs(z.var() - 1) < 0.005
-    p = np.array([0.001, 0.01, 0.1, 0.3, 0.5, 0.7, 0.9, 0.99, 0.999])
-    want = [statistics.NormalDist().inv_cdf(q) for q in p]
+    p = np.array([0.01, 0.1, 0.3, 0.5, 0.7, 0.9, 0.99])
+    want = [nd.inv_cdf(q) for q in p]
     np.testing.assert_allclose(np.quantile(z, p), want, atol=0.02)
+    levels, counts = np.unique(z, return_counts=True)
+    assert len(levels) == 256
+    from scipy.stats import chisquare
+
+    assert chisquare(counts).pvalue > 1e-3  # the 8-bit uniforms: every level equally likely
+    below = np.cumsum(counts) / z.size  # the deviates' distribution function at each level
+    assert np.abs(below - np.array([nd.cdf(v) for v in levels])).max() < 1 / 512 + 0.002
+    assert 2.85 < -levels[0] == levels[-1] < 2.95
     again = standard_normal(np.random.default_rng(0), (1000, 1000))
     assert again.tobytes() == z.astype(np.float32).tobytes()
+    # n not a multiple of 8 draws through Generator.bytes: the same bytes as the fast path's
+    odd = standard_normal(np.random.default_rng(0), (3, 5))
+    assert odd.shape == (3, 5) and odd.dtype == np.float32
+    np.testing.assert_array_equal(odd.ravel(), standard_normal(np.random.default_rng(0), (16,))[:15])
 
 
 def test_iso_reads_the_preset_table():
@@ -159,6 +175,44 @@ def test_responses_against_their_definitions():
     codes = np.arange(256, dtype=np.uint8)[None, :, None].repeat(3, axis=2)
     img, _ = fx.apply(codes, Intrinsics(256, 1, 100.0, 100.0, 127.5, 0.0), seed=0, index=0)
     assert np.abs(img[0, :, 0] - 255 * srgb_decode(np.arange(256)) ** (1 / 2.2)).max() <= 0.52
+
+
+@pytest.mark.parametrize("response", [Response("srgb"), *(Response("gamma", g) for g in (0.6, 1.0, 1.8, 2.2, 2.8))])
+def test_the_8_bit_codes_are_the_rounded_curve(response):
+    """``encode_8bit`` per pixel in float32 against the curve's definition in float64 here (IEC 61966-2-1's
+    formulas, x^(1/gamma)): every code is round(255 encode(x)) (half to even), but within 1e-4 of a half
+    code; below 0 and above 1 the image saturates. Dense in the sRGB toe and around its end."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate(
+        [
+            np.linspace(-0.05, 1.3, 400_000),
+            np.linspace(0.0, 0.01, 200_000),  # sRGB's straight segment and where the power takes over
+            rng.uniform(0, 1, 200_000) ** 4,  # the dark end, where a gamma is steep
+            [0.0, 1.0, 0.0031308, np.nextafter(np.float32(0.0031308), 1)],
+        ]
+    ).astype(np.float32)
+    ref = x.astype(np.float64).clip(0, 1)
+    exact = 255 * (srgb_encode(ref) if response.kind == "srgb" else ref ** (1 / response.gamma))
+    img = x.reshape(1, -1, 1).repeat(3, axis=2)  # an H x W x 3 image, as the effects give it
+    codes = encode_8bit(img.copy(), response)
+    assert codes.dtype == np.uint8 and codes.shape == img.shape
+    assert (codes == codes[:, :, :1]).all()
+    want = np.rint(exact)
+    off = codes[0, :, 0] != want
+    assert np.abs(exact[off] - np.floor(exact[off]) - 0.5).max(initial=0) < 1e-4, response
+    assert off.mean() < 1e-4
+    assert codes[0, x <= 0, 0].max() == 0 and codes[0, x >= 1, 0].min() == 255
+
+
+def test_a_measured_table_is_looked_up_at_16_bits():
+    """A response table: linear quantised to 16 bits (round half up), then its 8-bit code there."""
+    table = Response("table", table=((0, 0), (0.1, 0.3), (0.5, 0.75), (1, 1)))
+    x = np.linspace(-0.1, 1.1, 300_000).astype(np.float32)
+    level = np.clip(np.floor(x.astype(np.float64) * 65535 + 0.5), 0, 65535)
+    t = np.asarray(table.table)
+    want = np.rint(255 * np.interp(level / 65535, t[:, 0], t[:, 1]))
+    codes = encode_8bit(x.reshape(1, -1, 1).repeat(3, axis=2), table)[0, :, 0]
+    np.testing.assert_array_equal(codes, want)
 
 
 def test_an_ideal_camera_changes_no_byte():

@@ -92,6 +92,24 @@ def test_figures_are_scikit_images_on_valid_pixels():
     assert same["ssim"] == pytest.approx(1.0) and same["ciede2000_median"] == 0 and same["sharpness_ratio"] == 1
 
 
+def test_the_noise_fits_variance_model_is_the_cameras_on_flat_images():
+    """The variance ``fit-camera`` models for a flat patch (the response's moments over the noise, 8-bit
+    rounding before the blur, the blur's share of it, and the blur's own 8-bit rounding) against the
+    camera's measured variance of flat images, within 2 %, from the shadows to the highlights."""
+    from synthgen.realism import _kernel_energy, _moments
+
+    a, read, gamma, sigma = 1e-3, 0.01, 2.0, 1.0
+    fx = CameraEffects(noise_gain=a, read_noise=read, response="gamma", gamma=gamma, blur_sigma_px=sigma)
+    intr = Intrinsics(400, 400, 300.0, 300.0, 199.5, 199.5)
+    q = 1 / (12 * 255**2)
+    for code in (30, 100, 200, 240):
+        S = float(((code / 255 + 0.055) / 1.055) ** 2.4)  # the render's sRGB code in linear light
+        flat = np.full((400, 400, 3), code, np.uint8)
+        measured = np.mean([(fx.apply(flat, intr, 0, i)[0][20:-20, 20:-20] / 255).var() for i in range(4)])
+        model = _kernel_energy(sigma) * (_moments(np.array([S]), gamma, a, read**2)[1][0] + q) + q
+        assert measured == pytest.approx(model, rel=0.02), code
+
+
 @pytest.mark.parametrize("texture", [mondrian, terrain], ids=["rectangles", "terrain"])
 def test_fit_recovers_a_known_camera_within_5_percent_and_narrows_the_gap(texture):
     shots = twin_shots(texture=texture)
