@@ -49,7 +49,7 @@ from synthgen.yamlfile import read_yaml
 
 CAMFX_STREAM = 0x43414D58  # "CAMX": each sample's camera effects draw from their own stream
 RESPONSES = ("srgb", "gamma", "table")
-LUT_LEVELS = 65536  # linear light is quantised to 16 bits before the response's 8-bit lookup
+LUT_LEVELS = 65536  # a measured response table: linear light quantised to 16 bits, then its 8-bit code
 NORMAL_LEVELS = 256  # the noise's normal deviates: 8-bit uniforms through the inverse normal CDF
 SRGB_TOE = 0.0031308  # IEC 61966-2-1: linear light at or below it is encoded by the straight segment
 
@@ -464,9 +464,8 @@ class Drawn:
         if self.vignetting is not None:
             import cv2
 
-            vig = vignetting_map(intr, self.vignetting)
             # One map per channel: numpy broadcasting an HxWx1 map runs some 15 times slower.
-            cv2.multiply(lin, cv2.merge([vig, vig, vig]), dst=lin)
+            cv2.multiply(lin, _vignetting_map3(intr, self.vignetting), dst=lin)
         g = self.gains().astype(np.float32)
         if not gains_applied and not np.all(g == 1):
             np.multiply(lin, g, out=lin)
@@ -641,6 +640,15 @@ def _polynomial_map(intr: Intrinsics, coeffs: tuple[float, ...]) -> np.ndarray:
         acc *= r2
     v += acc
     return np.maximum(v, 0.0, out=v)
+
+
+@functools.lru_cache(maxsize=8)  # fixed coefficients (the presets'): merged once; drawn ones: per sample
+def _vignetting_map3(intr: Intrinsics, vignetting: tuple[float, ...] | str) -> np.ndarray:
+    """HxWx3 float32: ``vignetting_map`` for each channel."""
+    import cv2
+
+    vig = vignetting_map(intr, vignetting)
+    return cv2.merge([vig, vig, vig])
 
 
 def vignetting_map(intr: Intrinsics, vignetting: tuple[float, ...] | str) -> np.ndarray:
