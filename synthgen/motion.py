@@ -62,16 +62,32 @@ def constant_velocity(
 
 
 def along_trajectory(trajectory: Trajectory, t_ref_s: float) -> FrameMotion:
-    """A sequence frame's motion: the trajectory around the frame's time ``t_ref_s`` (held at the
-    trajectory's ends, as the swept LiDAR holds it)."""
+    """A sequence frame's motion: the trajectory around the frame's time ``t_ref_s``, carried on past its
+    ends (``T_from_cam_extrapolated``): a frame at an end is exposed, and read out, half beyond it."""
 
     def at(t_s: np.ndarray) -> np.ndarray:
-        t = np.clip(
-            t_ref_s + np.atleast_1d(np.asarray(t_s, dtype=np.float64)), trajectory.t_start_s, trajectory.t_end_s
-        )
-        return trajectory.T_from_cam(np.clip(t, trajectory.t_start_s, trajectory.t_end_s))
+        return T_from_cam_extrapolated(trajectory, t_ref_s + np.atleast_1d(np.asarray(t_s, dtype=np.float64)))
 
     return FrameMotion(at)
+
+
+def T_from_cam_extrapolated(trajectory: Trajectory, t_s: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) T_local_from_cam at ``t_s``: the trajectory's pose within it; beyond an end, the end's pose
+    moving on at the end's velocity and angular velocity, constant (p = p_e + v dt, R = R_e exp([w] dt),
+    w in camera axes, as ``constant_velocity``): the camera does not stop where the plan's times do."""
+    from scipy.spatial.transform import Rotation
+
+    t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+    inside = np.clip(t, trajectory.t_start_s, trajectory.t_end_s)
+    T = trajectory.T_from_cam(inside)
+    beyond = t != inside
+    if beyond.any():
+        dt = (t - inside)[beyond]
+        ends = inside[beyond]
+        T[beyond, :3, 3] += dt[:, None] * trajectory.velocity(ends)
+        turn = Rotation.from_rotvec(dt[:, None] * trajectory.angular_velocity_cam(ends)).as_matrix()
+        T[beyond, :3, :3] = T[beyond, :3, :3] @ turn
+    return T
 
 
 ROW_TIMES = "row r at (r - (H - 1) / 2) * readout_time_s / H s from the sample's pose; row 0 (top) first"

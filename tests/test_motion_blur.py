@@ -333,8 +333,9 @@ def test_a_render_blurs_a_step_by_speed_times_exposure_and_keeps_its_depth(tmp_p
 @pytest.mark.slow
 def test_a_sequence_blurs_along_its_trajectory(tmp_path):
     """A 3-frame sequence (128 x 48, 20 Hz) flying over the step at 8 m/s, 2 m up, a 20 ms exposure: in
-    frames 1 and 2 (inside the trajectory, whose ends hold the pose) the ramp is 8 x 0.02 x 100 / 2 =
-    8 px within 5 %, centred where each frame's own pose sees the step (u = cx - 100 x / 2)."""
+    every frame the ramp is 8 x 0.02 x 100 / 2 = 8 px within 5 %, centred where each frame's own pose
+    sees the step (u = cx - 100 x / 2); frame 0 too, at the trajectory's first instant, half of whose
+    exposure lies before it (the motion carries on past the trajectory's start)."""
     from synthgen.run import render
 
     path = edge_plane(tmp_path)
@@ -347,7 +348,7 @@ def test_a_sequence_blurs_along_its_trajectory(tmp_path):
     cfg = edge_config(path, out, n=3, trajectory=str(tum), sequences=1, frames=3, camera_effects=str(fx_file))
     render(cfg, progress=False)
     members = read_tar(out / "shards" / "shard-000000.tar")
-    for k in (1, 2):
+    for k in (0, 1, 2):
         key = next(n[: -len(".json")] for n in members if n.endswith(".json") and json.loads(members[n])["frame"] == k)
         meta = json.loads(members[key + ".json"])
         profile = linear_red(members[key + ".rgb.png"]).mean(axis=0)

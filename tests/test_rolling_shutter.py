@@ -355,8 +355,10 @@ def test_a_still_job_moves_its_rows_and_without_motion_changes_nothing(terrain, 
 
 @pytest.mark.slow
 def test_sequence_rows_along_the_trajectory(tmp_path):
-    """A 2-frame random sequence: every row's depth is a cast from the trajectory's pose at the row's time
-    (held at the trajectory's ends, as the plan's other consumers hold it)."""
+    """A 2-frame random sequence: every row's depth is a cast from the trajectory's pose at the row's time;
+    past the trajectory's ends (half of each frame's rows here: the frames are its ends), the end's pose
+    moved on at the end's velocity and angular velocity, computed here."""
+
     from synthgen.sequence import SequenceSource
 
     effects = tmp_path / "rs.yaml"
@@ -383,8 +385,14 @@ def test_sequence_rows_along_the_trajectory(tmp_path):
     for meta, depth in read_samples(tmp_path / "seq"):
         K = np.asarray(meta["K"])
         intr = Intrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-        t = np.clip(meta["t"] + row_times(H, 0.03), traj.t_start_s, traj.t_end_s)
-        T_rows = traj.T_from_cam(t)
+        t = meta["t"] + row_times(H, 0.03)
+        end = np.clip(t, traj.t_start_s, traj.t_end_s)
+        assert (t != end).sum() >= H // 2 - 1
+        T_rows = traj.T_from_cam(end)
+        for r in np.flatnonzero(t != end):  # constant velocity and rate past the end
+            T_rows[r, :3, 3] += (t[r] - end[r]) * traj.velocity(end[r])
+            turn = Rotation.from_rotvec((t[r] - end[r]) * traj.angular_velocity_cam(end[r]))
+            T_rows[r, :3, :3] = T_rows[r, :3, :3] @ turn.as_matrix()
         T_rows[:, :3, 3] += mesh.offset
         np.testing.assert_allclose(
             T_rows[H // 2 - 1 : H // 2 + 1, :3, 3].mean(0), np.asarray(meta["T_world_from_cam"])[:3, 3], atol=0.05
