@@ -1049,7 +1049,7 @@ def kind_of(kind: str) -> Kind:
 
 def preview_video(root: str | Path, video: str | Path, sequence: int = 0) -> dict[str, Any]:
     """``preview DIR --video FILE``: a kind that has clips writes one; others say they have none."""
-    kind = open_dataset(root).manifest.get("kind", "stills")
+    kind = open_dataset(root).kind
     write = kind_of(kind).video
     if write is None:
         raise SynthgenError(f"--video needs a sequence dataset (render --trajectory ...); {root} holds {kind}")

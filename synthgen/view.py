@@ -255,7 +255,7 @@ def view(args: argparse.Namespace) -> int:
         rec.spawn()
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     scene_m = log_mesh(rec, rr, ds.manifest, args.mesh)
-    sequence = ds.manifest.get("kind") == "sequence"
+    sequence = ds.frames_per_sequence is not None
     progress = Progress(len(wanted), desc="view", enabled=not args.quiet)
     index, cameras, start = 0, dict[str, None](), (np.zeros(3), np.zeros(3))  # cameras: an ordered set
     for shard in ds.shard_paths:

@@ -230,3 +230,20 @@ def test_unknown_format_version_is_refused(tmp_path):
     (tmp_path / "v9" / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(SynthgenError, match="format_version 9 is not supported"):
         open_dataset(tmp_path / "v9")
+
+
+def test_what_a_dataset_holds_is_read_from_its_manifest_in_one_place(tmp_path):
+    """``Dataset.kind``, ``frames_per_sequence``, ``has_photos`` and ``needs_sequences``: what the trainer,
+    the viewer and the clips ask instead of the manifest's kind."""
+    from synthgen.dataset.reader import Dataset
+    from synthgen.errors import SynthgenError
+
+    stills = Dataset(tmp_path, {"num_samples": 3})  # a manifest from before kinds: stills
+    seq = Dataset(tmp_path, {"kind": "sequence", "sequence": {"frames": 5, "sequences": 2, "rate_hz": 10.0}})
+    twin = Dataset(tmp_path, {"kind": "twin"})
+    assert (stills.kind, seq.kind, twin.kind) == ("stills", "sequence", "twin")
+    assert (stills.frames_per_sequence, seq.frames_per_sequence, twin.frames_per_sequence) == (None, 5, None)
+    assert (stills.has_photos, seq.has_photos, twin.has_photos) == (False, False, True)
+    assert seq.needs_sequences("no clips") == 5
+    with pytest.raises(SynthgenError, match=r"holds no sequences \(kind 'twin'\): no clips$"):
+        twin.needs_sequences("no clips")

@@ -136,6 +136,31 @@ class Dataset:
     def shard_paths(self) -> list[Path]:
         return [self.root / s["path"] for s in self.manifest["shards"]]
 
+    # What the dataset's pose source made of it, read from the manifest here only: the readers (the
+    # trainer, the viewer, the clips) ask these, not the manifest's kind.
+    @property
+    def kind(self) -> str:
+        """The pose source that wrote it: "stills" (the random search), "twin" (a flight) or "sequence"."""
+        return str(self.manifest.get("kind", "stills"))
+
+    @property
+    def frames_per_sequence(self) -> int | None:
+        """A sequence dataset's frames per sequence (its sequences are runs of consecutive samples);
+        None for datasets of stills."""
+        return int(self.manifest["sequence"]["frames"]) if self.kind == "sequence" else None
+
+    @property
+    def has_photos(self) -> bool:
+        """A twin of a real flight: its shots may hold the real photo (``photo.png`` / ``photo.jpg``)."""
+        return self.kind == "twin"
+
+    def needs_sequences(self, consequence: str = "") -> int:
+        """The frames per sequence, or a one-line error that the dataset holds none (and ``consequence``)."""
+        if self.frames_per_sequence is None:
+            tail = f": {consequence}" if consequence else ""
+            raise SynthgenError(f"{self.root} holds no sequences (kind {self.kind!r}){tail}")
+        return self.frames_per_sequence
+
     def checked(self, sample: Sample, where: str) -> Sample:
         """The sample, if its images have the manifest camera's size."""
         size = (self.height, self.width)
@@ -155,9 +180,7 @@ class Dataset:
 
     def sequences(self) -> Iterator[list[Sample]]:
         """Each sequence's samples in frame order (a sequence dataset: ``kind: "sequence"``)."""
-        if self.manifest.get("kind") != "sequence":
-            raise SynthgenError(f"{self.root} holds no sequences (kind {self.manifest.get('kind', 'stills')!r})")
-        frames = int(self.manifest["sequence"]["frames"])
+        frames = self.needs_sequences()
         clip: list[Sample] = []
         for sample in self.iter_samples():  # index order: a sequence's frames are consecutive samples
             clip.append(sample)

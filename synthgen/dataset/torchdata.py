@@ -135,10 +135,7 @@ class SequenceClips(TorchDataset):
 
     def __init__(self, root: str | Path, length: int, stride: int = 1, extras: tuple[str, ...] = CLIP_EXTRAS) -> None:
         self.samples = SynthgenDataset(root, transform=lambda s: s)
-        manifest = self.samples.dataset.manifest
-        if manifest.get("kind") != "sequence":
-            raise SynthgenError(f"{root} holds no sequences (kind {manifest.get('kind', 'stills')!r}): no clips")
-        frames = int(manifest["sequence"]["frames"])
+        frames = self.samples.dataset.needs_sequences("no clips")
         if not 1 <= length <= frames or stride < 1:
             raise SynthgenError(f"clips need 1 <= length <= {frames} (the frames of a sequence) and stride >= 1")
         unknown = set(extras) - set(CLIP_EXTRAS)

@@ -122,16 +122,15 @@ class ShardSource:
     def __init__(self, root: str | Path) -> None:
         self.samples = SynthgenDataset(root)
         self.name = Path(root).resolve().name
-        self.twin = self.samples.dataset.manifest.get("kind") == "twin"
+        self.twin = self.samples.dataset.has_photos
         photos = ({"photo.jpg", "photo.png"} & self.samples.members_of(i) for i in range(len(self.samples)))
         self.positions = [i for i, found in enumerate(photos) if found] if self.twin else list(range(len(self.samples)))
         if not self.positions:
             raise SynthgenError(f"{root}: the dataset has no samples" + (" with a photo" if self.twin else ""))
 
-        manifest = self.samples.dataset.manifest
-        self.kind = manifest.get("kind", "stills")
+        self.kind = self.samples.dataset.kind
         # a sequence's frames are consecutive samples, [sK, (s+1)K); a still is a sequence of one frame
-        self.frames = int(manifest["sequence"]["frames"]) if self.kind == "sequence" else None
+        self.frames = self.samples.dataset.frames_per_sequence
 
     def __len__(self) -> int:
         return len(self.positions)
