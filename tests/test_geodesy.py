@@ -110,6 +110,20 @@ def test_crs_from_a_prj_with_a_pix4d_offset(tmp_path):
     np.testing.assert_array_equal(crs.offset_m, [465_000.0, 5_247_000.0, 300.0])
 
 
+def test_a_pretty_printed_prj_is_recorded_whole(tmp_path):
+    """A .prj written over many lines (pyproj's pretty WKT, as GDAL can write it): the sidecar records the
+    whole WKT, which pyproj reads back as the same CRS (it recorded only the first line before)."""
+    import pyproj
+
+    pretty = pyproj.CRS.from_epsg(32632).to_wkt(pretty=True)
+    assert pretty.count("\n") > 5
+    mesh = _mesh(tmp_path, {"odm_texturing/site.prj": pretty})
+    (sidecar,) = [g for g in mesh.georef if g["kind"] == "prj"]
+    assert "\n" not in sidecar["crs"]
+    assert pyproj.CRS.from_wkt(sidecar["crs"]) == pyproj.CRS.from_epsg(32632)
+    assert pyproj.CRS.from_user_input(crs_of_mesh(mesh, None).crs).to_epsg() == 32632
+
+
 def test_crs_flag_and_offset_flag_win(tmp_path):
     mesh = _mesh(tmp_path, {"odm_georeferencing/coords.txt": "WGS84 UTM 32N\n465000 5247000\n"})
     crs = crs_of_mesh(mesh, "EPSG:25832", (1.0, 2.0))

@@ -51,7 +51,9 @@ def _odm_coords(path: Path) -> dict[str, Any]:
 
 
 def _prj(path: Path) -> dict[str, Any]:
-    return {"kind": "prj", "path": str(path), "crs": _first_line(path) or None, "offset": None}
+    """An ESRI/GDAL ``.prj``: one WKT, on one line or pretty-printed over many (recorded on one line)."""
+    wkt = " ".join(path.read_text(errors="replace").split())
+    return {"kind": "prj", "path": str(path), "crs": wkt or None, "offset": None}
 
 
 def _pix4d_offset(path: Path) -> dict[str, Any]:
