@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from synthgen.config import RenderConfig, intrinsics_of
 from synthgen.errors import SynthgenError
-from synthgen.gsd import GSD_STRIDE_PX, focal_px
+from synthgen.gsd import GSD_STRIDE_PX, focal_px, gsd_of
 from synthgen.mesh import Mesh
 from synthgen.pose_search import PoseSearch
 
@@ -37,7 +37,7 @@ def blur_curve(config: RenderConfig, mesh: Mesh, dry: PoseSearch, count: int) ->
     """The ratio of ``count`` poses drawn as the render draws them (indices 0..count-1), none rejected for
     blur; ``dry`` is the dry run's own search (its casters are reused)."""
     unbounded = dataclasses.replace(config, max_blur=None, texture_gsd=True)
-    search = PoseSearch(unbounded, mesh, dry.caster, dry.intr, dry.gsd_caster)
+    search = PoseSearch(unbounded, mesh, dry.caster, dry.intr, dry.gsd or gsd_of(unbounded, mesh, None))
     rows = []
     for i in range(count):
         try:

@@ -27,7 +27,7 @@ from synthgen.config import RenderConfig
 from synthgen.dataset.codec import decode_photo, decode_png, eight_bit
 from synthgen.dataset.members import encoded
 from synthgen.errors import SynthgenError
-from synthgen.gsd import texel_footprints, view_gsd
+from synthgen.gsd import gsd_of
 from synthgen.mesh import Mesh
 from synthgen.raycast import RayCaster
 from synthgen.records import SimulatedCamera, SimulatedLidar, SimulatedRadar, frame_members, twin_meta
@@ -227,7 +227,7 @@ class FlightSource:
         self.radar = SimulatedRadar.of(config)
         self.camera = SimulatedCamera.of(config)
         self.lidar = SimulatedLidar.of(config)
-        self.texel_m = texel_footprints(config, mesh)  # None unless --texture-gsd
+        self.gsd = gsd_of(config, mesh, self.caster)  # None unless --texture-gsd
         self.rolling = RollingShutter.of(config)
         el = math.radians(config.sun_elevation if config.sun_elevation is not None else SUN_ELEVATION_DEG)
         az = math.radians(config.sun_azimuth if config.sun_azimuth is not None else SUN_AZIMUTH_DEG)
@@ -256,8 +256,7 @@ class FlightSource:
         altitude = float(pose.T_local_from_cam[2, 3] - ground) if math.isfinite(ground) else None
         path, intr = photo_path(pose.shot, self.config), pose.intrinsics
         lidar = None if self.lidar is None else self.lidar.still(self.caster, pose.T_local_from_cam, pose.index)
-        texel_m = self.texel_m
-        gsd = {} if texel_m is None else view_gsd(self.caster, texel_m, pose.T_local_from_cam, intr).as_dict()
+        gsd = {} if self.gsd is None else self.gsd.of_view(pose.T_local_from_cam, intr).as_dict()
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
             depth = surface_depth(frame.depth)

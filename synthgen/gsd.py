@@ -92,8 +92,20 @@ def texel_footprints(config: RenderConfig, mesh: Mesh) -> np.ndarray | None:
     return texels.footprint_m
 
 
-def gsd_of(config: RenderConfig, mesh: Mesh, caster: RayCaster | None) -> tuple[RayCaster, np.ndarray] | None:
-    """What a source needs to record the GSDs: a caster of the full mesh (``caster`` where it is one, else a
-    new one) and its texel footprints; None where the job does not ask."""
+@dataclass(frozen=True)
+class TextureGsd:
+    """What a pose source needs to record (or bound) a view's GSDs: a caster of the full mesh, whatever the
+    pose checks cast against, and the texel footprint of each of its triangles."""
+
+    caster: RayCaster
+    texel_m: np.ndarray  # per triangle of ``caster``'s mesh
+
+    def of_view(self, T_local_from_cam: np.ndarray, intr: Intrinsics) -> Gsd:
+        return view_gsd(self.caster, self.texel_m, T_local_from_cam, intr)
+
+
+def gsd_of(config: RenderConfig, mesh: Mesh, full_caster: RayCaster | None) -> TextureGsd | None:
+    """The job's ``TextureGsd``: ``full_caster`` where the source has a caster of the full mesh already, else
+    a new one; None where the job neither records nor bounds the blur ratio (``texel_footprints``)."""
     texel_m = texel_footprints(config, mesh)
-    return None if texel_m is None else (caster or RayCaster(mesh.vertices, mesh.faces), texel_m)
+    return None if texel_m is None else TextureGsd(full_caster or RayCaster(mesh.vertices, mesh.faces), texel_m)

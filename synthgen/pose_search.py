@@ -14,7 +14,7 @@ import numpy as np
 from synthgen.camera import Intrinsics
 from synthgen.config import RenderConfig, intrinsics_of
 from synthgen.errors import SynthgenError
-from synthgen.gsd import texel_footprints, view_gsd
+from synthgen.gsd import TextureGsd, gsd_of
 from synthgen.mesh import Mesh
 from synthgen.meshio import proxy
 from synthgen.poses import Pose, draw_candidate
@@ -43,13 +43,12 @@ class PoseSearch:
     """
 
     def __init__(
-        self, config: RenderConfig, mesh: Mesh, caster: RayCaster, intr: Intrinsics, gsd_caster: RayCaster | None = None
+        self, config: RenderConfig, mesh: Mesh, caster: RayCaster, intr: Intrinsics, gsd: TextureGsd | None = None
     ) -> None:
         self.config, self.caster, self.intr = config, caster, intr
-        # Texel footprints per triangle of the full mesh (cast by ``gsd_caster``, the full mesh's, where the
-        # checks run on a proxy), only where the job records or bounds the blur ratio (synthgen.gsd).
-        self.texel_m = texel_footprints(config, mesh)
-        self.gsd_caster = gsd_caster or caster
+        # The full mesh's texel footprints and caster (``gsd_of``), where the job records or bounds the blur
+        # ratio; the checks may cast against a proxy.
+        self.gsd = gsd
         self.xy_bounds = mesh.bounds[:, :2]
         self.offset = mesh.offset
         self.radar = SimulatedRadar.of(config)
@@ -66,9 +65,8 @@ class PoseSearch:
         """Candidates over the full mesh's extent, checked on what ``pose_check_mesh`` gives."""
         checks = pose_check_mesh(mesh)
         caster = RayCaster(checks.vertices, checks.faces)
-        wants_gsd = config.texture_gsd or config.max_blur is not None
-        full = RayCaster(mesh.vertices, mesh.faces) if wants_gsd and checks is not mesh else None
-        return cls(config, mesh, caster, intrinsics_of(config), full)
+        gsd = gsd_of(config, mesh, caster if checks is mesh else None)  # the full mesh's, not a proxy's
+        return cls(config, mesh, caster, intrinsics_of(config), gsd)
 
     def new_rejections(self) -> Rejections:
         """A sample's counts: with a blur count only where ``--max-blur`` is given (else its JSON is as before)."""
@@ -113,8 +111,8 @@ class PoseSearch:
                 rej.no_surface += 1
             elif self.config.precheck and not sees_only_mesh(self.caster, pose, self.intr):
                 rej.precheck += 1
-            elif self.texel_m is not None:
-                gsd = view_gsd(self.gsd_caster, self.texel_m, pose.T_local_from_cam, self.intr)
+            elif self.gsd is not None:
+                gsd = self.gsd.of_view(pose.T_local_from_cam, self.intr)
                 limit = self.config.max_blur
                 if limit is not None and not (gsd.blur_ratio is not None and gsd.blur_ratio <= limit):
                     rej.blur = (rej.blur or 0) + 1

@@ -30,7 +30,7 @@ from synthgen.dataset.members import encoded
 from synthgen.errors import SynthgenError
 from synthgen.flow import forward_flow
 from synthgen.geodesy import crs_of_mesh
-from synthgen.gsd import gsd_of, view_gsd
+from synthgen.gsd import TextureGsd, gsd_of
 from synthgen.imu import ImuNoise, add_imu_noise, imu_rng, imu_samples, read_imu_noise
 from synthgen.logs.imu_check import imu_check_lines
 from synthgen.logs.replay import LogOptions, is_log
@@ -192,7 +192,7 @@ class SequenceSource:
     camera: SimulatedCamera | None
     rejected: int = 0
     lidar: SimulatedLidar | None = None
-    gsd: tuple[RayCaster, np.ndarray] | None = None  # --texture-gsd: the full mesh's caster, texel footprints
+    gsd: TextureGsd | None = None  # --texture-gsd: the full mesh's caster and texel footprints
     rolling: RollingShutter | None = None
     _plans: OrderedDict[int, tuple[FlightPlan, np.ndarray | None]] = field(default_factory=OrderedDict)
     _held: dict[int, _Held] = field(default_factory=dict)  # by sequence: touched on the writer thread only
@@ -351,7 +351,7 @@ class SequenceSource:
             members.update(encoded({"imu.npy": window}))
             meta["imu_samples"] = len(window)
         if self.gsd is not None:
-            meta.update(view_gsd(*self.gsd, pose.T_local_from_cam, self.intr).as_dict())
+            meta.update(self.gsd.of_view(pose.T_local_from_cam, self.intr).as_dict())
         return _Held(pose, depth, members, meta)
 
     def _finish(self, held: _Held) -> dict[str, bytes]:

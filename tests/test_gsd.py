@@ -413,8 +413,9 @@ def test_on_a_proxy_the_gsd_is_cast_on_the_full_mesh(tmp_path, monkeypatch):
     monkeypatch.setattr(pose_search_module, "PROXY_ABOVE_FACES", 100)
     monkeypatch.setattr(proxy_module, "PROXY_FACES", 60)
     search = PoseSearch.for_mesh(settings(tmp_path / "h.obj", tmp_path / "o", texture_gsd=True), mesh)
-    assert len(search.caster._mesh.faces) < len(mesh.faces) and search.gsd_caster is not search.caster
-    assert search.texel_m is not None
+    assert search.gsd is not None
+    assert len(search.caster._mesh.faces) < len(mesh.faces) and search.gsd.caster is not search.caster
+    assert len(search.gsd.caster._mesh.faces) == len(mesh.faces) == len(search.gsd.texel_m)
     for x, texel in ((25.0, 0.1), (75.0, 0.2)):
         T = nadir(x - mesh.offset[0], 50.0 - mesh.offset[1], 10.0 - mesh.offset[2])
-        assert view_gsd(search.gsd_caster, search.texel_m, T, search.intr).texture_gsd_m == pytest.approx(texel)
+        assert view_gsd(search.gsd.caster, search.gsd.texel_m, T, search.intr).texture_gsd_m == pytest.approx(texel)
