@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,15 +141,24 @@ def _project(
     return u, v, ok
 
 
+def _seen_after(
+    depth: np.ndarray, intr: Intrinsics, motion: FrameMotion, readout_s: float | None
+) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """tau_s -> (u, v, ok) of ``_project``: where each pixel's point (its depth along its lens ray, in the
+    camera of its row's instant; every row at the reference instant without ``readout_s``) is seen by the
+    camera ``tau_s`` after that instant."""
+    src, valid = _sources(depth, intr)
+    row_t = row_times_s(intr.height, readout_s) if readout_s else np.zeros(1)
+    K = intr.K if intr.is_pinhole else None
+    return lambda tau_s: _project(src, valid, intr, _row_matrices(motion, row_t, tau_s, K))
+
+
 def seen_at(
     depth: np.ndarray, intr: Intrinsics, motion: FrameMotion, tau_s: float, readout_s: float | None = None
 ) -> np.ndarray:
     """(H, W, 2) where each pixel's point (its depth along its lens ray, in the camera of its row's instant)
     is seen by the camera ``tau_s`` after that instant; NaN where it is not (see ``_project``)."""
-    src, valid = _sources(depth, intr)
-    row_t = row_times_s(intr.height, readout_s) if readout_s else np.zeros(1)
-    K = intr.K if intr.is_pinhole else None
-    u, v, ok = _project(src, valid, intr, _row_matrices(motion, row_t, tau_s, K))
+    u, v, ok = _seen_after(depth, intr, motion, readout_s)(tau_s)
     out = np.stack([u, v], axis=-1)
     out[~ok] = np.nan
     return out
@@ -177,14 +187,8 @@ def motion_blur(
     h, w = intr.height, intr.width
     if linear.shape[:2] != (h, w) or np.shape(depth) != (h, w):
         raise ValueError(f"image {linear.shape[:2]} and depth {np.shape(depth)} must be the camera's {h} x {w}")
-    src, valid = _sources(depth, intr)
-    row_t = row_times_s(h, readout_s) if readout_s else np.zeros(1)
-    K = intr.K if intr.is_pinhole else None
+    seen = _seen_after(depth, intr, motion, readout_s)
     _, us, vs = _grid(intr)
-
-    def seen(tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return _project(src, valid, intr, _row_matrices(motion, row_t, tau, K))
-
     u0, v0, ok0 = seen(-exposure_s / 2)
     u1, v1, ok1 = seen(exposure_s / 2)
     ok = ok0 & ok1
