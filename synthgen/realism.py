@@ -22,9 +22,10 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
 4. step 1 again with the noise's bias of the mean (E f(S + n) is not f(S)), then 2 and 3 again;
 0. first of all the JPEG quality, where the photos are JPEG: from their quantisation tables
    (``camfx.jpeg_quality_of``); steps 2 and 3 then compare the photo with the prediction through that
-   JPEG (its blocks and chroma subsampling are not taken for blur or noise). A JPEG removes some of the
-   sensor's noise too, which the noise fit cannot tell from a quieter sensor: noise fitted on JPEG
-   photos is a lower bound.
+   JPEG (its blocks and chroma subsampling are not taken for blur or noise). A JPEG changes the noise's
+   variance (it removes noise, and adds block and ringing differences) in ways the variance model cannot
+   say, so on JPEG photos step 3 is corrected by simulation (``_fit_noise``): the fitted camera, JPEG
+   included, applied to the renders and its residual measured as the photos' is.
 
 It then prints the gap on held-out shots (every fourth) before and after each effect, added one by one.
 """
@@ -32,6 +33,7 @@ It then prints the gap on held-out shots (every fourth) before and after each ef
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,6 +61,10 @@ FLAT_CODES = 2  # 8-bit codes, every channel
 NOISE_FLAT_CODES = 6  # the noise's residual is taken against the blurred prediction: near-flat will do
 HOLDOUT_EVERY = 4  # shots i with i % 4 == 3 are held out of the fit
 MAX_FIT_PIXELS = 200_000
+NOISE_BINS = 24  # levels of linear signal the noise's variance is measured at
+JPEG_NOISE_ROUNDS = 5  # simulated corrections of the noise fit on JPEG photos
+JPEG_NOISE_RELAX = 1.5  # over-relaxed in log space: the plain correction converges slowly
+JPEG_MAX_CHANGE = 10.0  # the correction's bound: a JPEG changes the noise's variance at most tenfold
 
 
 def _deviates() -> tuple[np.ndarray, np.ndarray]:
@@ -377,10 +383,10 @@ def _kernel_energy(sigma: float) -> float:
     return float((k**2).sum() ** 2)
 
 
-def _fit_noise(shots: list[Shot], fit: Fit, bins: int = 24) -> tuple[float, float]:
-    """Step 3: a and read noise from the residual's variance on flat pixels against signal level."""
-    from scipy.optimize import least_squares
-
+def _noise_bins(shots: list[Shot], fit: Fit, bins: int = NOISE_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """(level, var): the photos' residual against the fitted camera's blurred (and JPEG'd) prediction on
+    near-flat pixels, its variance in ``bins`` bins of equal count of the linear signal, and each bin's
+    mean signal. The bins depend on the renders and the fit only, not on the photos."""
     Ss, Rs = [], []
     for s in shots:
         m = flat_mask(s.render, s.valid, FLAT_WINDOW, NOISE_FLAT_CODES)
@@ -398,20 +404,57 @@ def _fit_noise(shots: list[Shot], fit: Fit, bins: int = 24) -> tuple[float, floa
     which = np.clip(np.searchsorted(edges, S, side="right") - 1, 0, bins - 1)
     level = np.array([S[which == i].mean() for i in range(bins)])
     var = np.array([R[which == i].var() for i in range(bins)])
-    energy = _kernel_energy(fit.blur_sigma_px)
+    return level, var
+
+
+def _noise_model(level: np.ndarray, fit: Fit, a: float, b: float) -> np.ndarray:
+    """The residual's variance that a and b give at ``level`` through the fit's response, 8-bit rounding and
+    blur (the blur keeps the sum of its squared weights of the variance, and rounds once more)."""
     q = 1.0 / (12 * 255.0**2)  # rounding to 8 bits: before the blur, and of the blur's own 8-bit output
     after = q if fit.blur_sigma_px > 0.05 and fit.jpeg_quality is None else 0.0
+    return _kernel_energy(fit.blur_sigma_px) * (_moments(level, fit.gamma, a, b)[1] + q) + after
 
-    def model(x: np.ndarray) -> np.ndarray:
-        return energy * (_moments(level, fit.gamma, x[0] ** 2, x[1] ** 2)[1] + q) + after
+
+def _fit_ab(level: np.ndarray, var: np.ndarray, fit: Fit) -> tuple[float, float]:
+    """(a, read noise) whose ``_noise_model`` fits ``var`` best, on the log of the ratio."""
+    from scipy.optimize import least_squares
 
     def residual(x: np.ndarray) -> np.ndarray:
-        return np.log(model(x) / var)
+        return np.log(_noise_model(level, fit, x[0] ** 2, x[1] ** 2) / var)
 
     slope = max(float(np.polyfit(level, var, 1)[0]), 1e-12)
-    x0 = np.array([np.sqrt(slope), 1e-3])
-    sol = least_squares(residual, x0, method="lm")
+    sol = least_squares(residual, np.array([np.sqrt(slope), 1e-3]), method="lm")
     return float(sol.x[0] ** 2), float(abs(sol.x[1]))
+
+
+def _fit_noise(shots: list[Shot], fit: Fit, seed: int = 0) -> tuple[float, float]:
+    """Step 3: a and read noise from the residual's variance on flat pixels against signal level.
+
+    A JPEG removes part of the noise, and how much depends on the level and the texture, which the
+    variance model cannot say. For JPEG photos the fit is therefore corrected by simulation: the fitted
+    camera (its JPEG included) is applied to the renders, their residual binned as the photos' is, and
+    the photos' variance divided per bin by the share of the model's variance the JPEG kept (simulated
+    over model, within a factor JPEG_MAX_CHANGE) before fitting again; ``JPEG_NOISE_ROUNDS`` times (the
+    steps over-relaxed), unless the noise is under an 8-bit step."""
+    level, var = _noise_bins(shots, fit)
+    a, b = _fit_ab(level, var, fit)
+    if fit.jpeg_quality is None:
+        return a, b
+    q = 1.0 / (12 * 255.0**2)
+    for _ in range(JPEG_NOISE_ROUNDS):
+        if a * float(np.median(level)) + b**2 < q:  # noise under an 8-bit step: nothing for a JPEG to take
+            break
+        trial = dataclasses.replace(fit, noise_gain=a, read_noise=b)
+        camera = trial.effects()
+        simulated = [dataclasses.replace(s, photo=camera.apply(s.render, s.intr, seed, s.index)[0]) for s in shots]
+        _, var_sim = _noise_bins(simulated, trial)
+        # what the JPEG made of the noise's variance, per level: mostly less (its quantisation removes
+        # noise), in places more (its blocks and ringing against the prediction's); bounded
+        kept = np.clip(var_sim / _noise_model(level, trial, a, b**2), 1 / JPEG_MAX_CHANGE, JPEG_MAX_CHANGE)
+        a1, b1 = _fit_ab(level, var / kept, trial)
+        w = JPEG_NOISE_RELAX
+        a, b = a * (a1 / a) ** w, b * (b1 / b) ** w
+    return a, b
 
 
 def fit_camera(shots: list[Shot], seed: int = 0) -> Fit:
@@ -423,10 +466,10 @@ def fit_camera(shots: list[Shot], seed: int = 0) -> Fit:
     fit.jpeg_quality = int(np.median(qualities)) if qualities else None
     for _ in range(2):
         fit.blur_sigma_px = _fit_blur(shots, fit)
-        fit.noise_gain, fit.read_noise = _fit_noise(shots, fit)
+        fit.noise_gain, fit.read_noise = _fit_noise(shots, fit, seed)
         fit = _photometric(d, fit)
     fit.blur_sigma_px = _fit_blur(shots, fit)
-    fit.noise_gain, fit.read_noise = _fit_noise(shots, fit)
+    fit.noise_gain, fit.read_noise = _fit_noise(shots, fit, seed)
     return fit
 
 

@@ -92,6 +92,39 @@ def test_figures_are_scikit_images_on_valid_pixels():
     assert same["ssim"] == pytest.approx(1.0) and same["ciede2000_median"] == 0 and same["sharpness_ratio"] == 1
 
 
+@pytest.mark.parametrize("texture", [mondrian, terrain], ids=["rectangles", "terrain"])
+def test_noise_fitted_on_jpeg_photos_is_corrected_by_simulation(texture):
+    """The known camera's photos written as JPEG 88 (OpenCV's libjpeg, as a camera's own JPEG): the noise
+    fitted from the variance model alone comes out far from the truth (the JPEG removes part of the
+    noise); the simulated correction brings both within 20 % (measured here: 2-16 %; uncorrected, a was 1.9-4.6x)."""
+    import cv2
+
+    import synthgen.realism as realism
+
+    rng = np.random.default_rng(0)
+    shots = []
+    for i in range(8):
+        render = texture(rng)
+        camera, _ = TRUE.apply(render, INTR, 99, i)
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(camera, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 88])
+        assert ok
+        photo = cv2.imdecode(buf, cv2.IMREAD_COLOR_RGB)
+        shots.append(Shot(i, photo, render, valid_mask(), INTR, photo_jpeg=buf.tobytes()))
+    fitting, _ = split(shots)
+    fit = fit_camera(fitting)
+    assert fit.jpeg_quality == 88
+    level, var = realism._noise_bins(fitting, fit)
+    a0, b0 = realism._fit_ab(level, var, fit)  # the variance model alone
+    print(
+        f"\n{texture.__name__}: a {fit.noise_gain:.3g} (1e-3; {a0:.3g} uncorrected), "
+        f"read {fit.read_noise:.3g} (0.01; {b0:.3g})"
+    )
+    assert fit.noise_gain == pytest.approx(1e-3, rel=0.2)
+    assert fit.read_noise == pytest.approx(0.01, rel=0.2)
+    off = abs(np.log(fit.noise_gain / 1e-3)) + abs(np.log(fit.read_noise / 0.01))
+    assert abs(np.log(a0 / 1e-3)) + abs(np.log(b0 / 0.01)) > 2 * off
+
+
 def test_the_noise_fits_variance_model_is_the_cameras_on_flat_images():
     """The variance ``fit-camera`` models for a flat patch (the response's moments over the noise, 8-bit
     rounding before the blur, the blur's share of it, and the blur's own 8-bit rounding) against the
