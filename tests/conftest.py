@@ -97,9 +97,11 @@ def reference_depth(
     height: int,
     world_from_file: np.ndarray | None = None,
     distortion: dict | None = None,
+    step: int = 1,
 ) -> np.ndarray:
     """Planar depth through every pixel centre by trimesh's exact float64 caster, from K, the lens
-    (OpenCV's undistortion) and the pose only.
+    (OpenCV's undistortion) and the pose only; with ``step``, through every step-th pixel of every
+    step-th row only (the image's ``[::step, ::step]``).
 
     Independent of synthgen: its own mesh load, its own rays. NaN where a ray misses.
     """
@@ -107,7 +109,7 @@ def reference_depth(
     if world_from_file is not None:
         tm.apply_transform(world_from_file)
     caster = trimesh.ray.ray_triangle.RayMeshIntersector(tm)
-    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    u, v = np.meshgrid(np.arange(0, width, step, dtype=np.float64), np.arange(0, height, step, dtype=np.float64))
     if distortion is None:
         pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
         d_cam = pix @ np.linalg.inv(K).T  # z = 1: the ray scale is the planar depth
@@ -122,7 +124,7 @@ def reference_depth(
         dirs = d_world[part] / norm[part, None]
         loc, ray_idx, _ = caster.intersects_location(np.tile(origin, (len(dirs), 1)), dirs, multiple_hits=False)
         depth[start + ray_idx] = np.linalg.norm(loc - origin, axis=1) / norm[part][ray_idx]
-    return depth.reshape(height, width)
+    return depth.reshape(u.shape)
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:

@@ -22,8 +22,8 @@ def small(mesh, out, **kw) -> RenderConfig:
     return RenderConfig(mesh=str(mesh), out=str(out), width=W, height=H, device="cpu", **kw)
 
 
-def assert_depth_matches_reference(dataset_dir, mesh_path, max_error_m=None, **ref_kw):
-    """Every written pixel against the independent cast.
+def assert_depth_matches_reference(dataset_dir, mesh_path, max_error_m=None, step=1, **ref_kw):
+    """Every written pixel (every ``step``-th of every ``step``-th row) against the independent cast.
 
     Blender's smallest pixel filter (0.01 px) lets a sample land up to 0.005 px from the pixel
     centre, so at these tiny test resolutions the bound is 0.1 mm plus 0.005 px of the local
@@ -36,10 +36,10 @@ def assert_depth_matches_reference(dataset_dir, mesh_path, max_error_m=None, **r
         assert s.rgb.shape == (h, w, 3) and s.rgb.dtype == np.uint8
         assert s.depth.shape == (h, w) and s.depth.dtype == np.float32
         assert np.isfinite(s.depth).all() and (s.depth > 0).all()
-        ref = reference_depth(mesh_path, s.K, s.T_world_from_cam, w, h, **ref_kw)
+        ref = reference_depth(mesh_path, s.K, s.T_world_from_cam, w, h, step=step, **ref_kw)
         assert not np.isnan(ref).any(), "a written frame sees past the mesh"
-        err = np.abs(s.depth - ref)
-        slope = np.hypot(*np.gradient(ref))
+        err = np.abs(s.depth[::step, ::step] - ref)
+        slope = np.hypot(*np.gradient(ref)) / step  # per pixel, not per step
         assert (err <= 1e-4 + 0.005 * slope).all(), f"sample {s.key}: depth off by up to {err.max():.5f} m"
         if max_error_m is not None:
             assert err.max() < max_error_m, f"sample {s.key}: depth off by {err.max():.5f} m"
@@ -50,9 +50,11 @@ def assert_depth_matches_reference(dataset_dir, mesh_path, max_error_m=None, **r
 
 @pytest.mark.slow
 def test_depth_at_paper_resolution_is_sub_millimetre(tmp_path):
+    """Two 640 x 480 frames, every third pixel of every third row (34,000 rays a frame: the exact
+    caster is what takes the time) against the independent cast."""
     out = tmp_path / "full"
     render(RenderConfig(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu"), progress=False)
-    ds = assert_depth_matches_reference(out, DEMO_MESH, max_error_m=1e-3)
+    ds = assert_depth_matches_reference(out, DEMO_MESH, max_error_m=1e-3, step=3)
     assert (ds.width, ds.height) == (640, 480)
 
 
