@@ -457,20 +457,24 @@ def _sequence_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
     return [*sequence_report(s), *blur_lines(s, cfg)]
 
 
-# The summary's lines after "wrote ...", by the kind of the dataset's pose source.
-REPORTS = {"stills": _stills_report, "twin": _twin_report, "sequence": _sequence_report}
+# By the kind of the dataset's pose source: what its frame time is per, and the summary's lines after
+# "wrote ..." (a random search renders only the frames it accepts).
+REPORTS = {
+    "stills": ("per accepted frame", _stills_report),
+    "twin": ("per frame", _twin_report),
+    "sequence": ("per frame", _sequence_report),
+}
 
 
 def report(summary: Any) -> str:
     """The end-of-job summary: what was written, and how rejection shaped the poses (or the photos align)."""
-    kind = summary.manifest.get("kind", "stills")
+    unit, lines = REPORTS[summary.manifest.get("kind", "stills")]
     per_frame = summary.seconds / summary.rendered_now if summary.rendered_now else float("nan")
-    unit = "per accepted frame" if kind == "stills" else "per frame"
     wrote = (
         f"wrote {summary.num_samples} samples to {summary.out} ({len(summary.manifest['shards'])} shards); "
         f"rendered {summary.rendered_now} now in {summary.seconds:.1f} s ({per_frame:.3f} s {unit})"
     )
-    return "\n".join([wrote, *REPORTS[kind](summary.stats, summary.manifest["config"])])
+    return "\n".join([wrote, *lines(summary.stats, summary.manifest["config"])])
 
 
 # Commands whose modules are heavy (matplotlib, trimesh, rerun, torch), by name: (the module whose
