@@ -591,9 +591,10 @@ def encode_8bit(lin: np.ndarray, response: Response) -> np.ndarray:
     if response.kind == "gamma":
         _power(lin, 1 / response.gamma)
         return cv2.convertScaleAbs(lin, alpha=255.0)
-    # sRGB: the straight segment, 12.92 x, up to SRGB_TOE (the scalar is a number: OpenCV's stubs want arrays)
+    # sRGB: the straight segment, 12.92 x, up to SRGB_TOE (numpy's comparison: OpenCV's with a number
+    # compares only the first channel in some versions); the mask per channel, 1 where it applies
     toe = cv2.convertScaleAbs(lin, alpha=255.0 * 12.92)
-    mask = cv2.compare(lin, SRGB_TOE, cv2.CMP_LE)  # type: ignore[call-overload]
+    mask = np.less_equal(lin, np.float32(SRGB_TOE)).view(np.uint8)
     _power(lin, 1 / 2.4)
     # 255 (1.055 x^(1/2.4) - 0.055), saturated; |.| of a negative only below 8.3e-4, inside the toe
     out = cv2.convertScaleAbs(lin, alpha=255.0 * 1.055, beta=-255.0 * 0.055)

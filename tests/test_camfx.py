@@ -191,17 +191,19 @@ def test_the_8_bit_codes_are_the_rounded_curve(response):
             [0.0, 1.0, 0.0031308, np.nextafter(np.float32(0.0031308), 1)],
         ]
     ).astype(np.float32)
-    ref = x.astype(np.float64).clip(0, 1)
-    exact = 255 * (srgb_encode(ref) if response.kind == "srgb" else ref ** (1 / response.gamma))
-    img = x.reshape(1, -1, 1).repeat(3, axis=2)  # an H x W x 3 image, as the effects give it
+    # an H x W x 3 image, as the effects give it, each channel in another order (a step that treated the
+    # channels alike, or only the first, would show)
+    img = np.stack([np.roll(x, 100_003 * c) for c in range(3)], axis=-1)[None]
     codes = encode_8bit(img.copy(), response)
     assert codes.dtype == np.uint8 and codes.shape == img.shape
-    assert (codes == codes[:, :, :1]).all()
-    want = np.rint(exact)
-    off = codes[0, :, 0] != want
-    assert np.abs(exact[off] - np.floor(exact[off]) - 0.5).max(initial=0) < 1e-4, response
-    assert off.mean() < 1e-4
-    assert codes[0, x <= 0, 0].max() == 0 and codes[0, x >= 1, 0].min() == 255
+    for c in range(3):
+        xc = img[0, :, c]
+        ref = xc.astype(np.float64).clip(0, 1)
+        exact = 255 * (srgb_encode(ref) if response.kind == "srgb" else ref ** (1 / response.gamma))
+        off = codes[0, :, c] != np.rint(exact)
+        assert np.abs(exact[off] - np.floor(exact[off]) - 0.5).max(initial=0) < 1e-4, (response, c)
+        assert off.mean() < 1e-4
+        assert codes[0, xc <= 0, c].max() == 0 and codes[0, xc >= 1, c].min() == 255
 
 
 def test_a_measured_table_is_looked_up_at_16_bits():
