@@ -551,7 +551,7 @@ def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndar
     """float32 N(0, 1) deviates: 8 random bits each through the inverse normal CDF, one OpenCV table
     lookup (some seven times cheaper than numpy's ziggurat). Variance 1 exactly; 256 levels, so the
     tails stop at 2.9 sigma (0.4 % of a Gaussian's draws lie beyond): noise at the scale of an 8-bit
-    code, where the levels' steps (at most 0.3 sigma, 0.03 sigma in the middle) are under one code."""
+    code, where the levels' steps (0.01 sigma in the middle, 0.37 at the outermost) are under one code."""
     import cv2
 
     n = int(np.prod(shape))
