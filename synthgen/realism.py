@@ -62,6 +62,7 @@ NOISE_FLAT_CODES = 6  # the noise's residual is taken against the blurred predic
 HOLDOUT_EVERY = 4  # shots i with i % 4 == 3 are held out of the fit
 MAX_FIT_PIXELS = 200_000
 NOISE_BINS = 24  # levels of linear signal the noise's variance is measured at
+ROUNDING_VAR = 1.0 / (12 * 255.0**2)  # the variance rounding to 8 bits adds (full scale 1)
 JPEG_NOISE_ROUNDS = 5  # simulated corrections of the noise fit on JPEG photos
 JPEG_NOISE_RELAX = 1.5  # over-relaxed in log space: the plain correction converges slowly
 JPEG_MAX_CHANGE = 10.0  # the correction's bound: a JPEG changes the noise's variance at most tenfold
@@ -383,34 +384,54 @@ def _kernel_energy(sigma: float) -> float:
     return float((k**2).sum() ** 2)
 
 
-def _noise_bins(shots: list[Shot], fit: Fit, bins: int = NOISE_BINS) -> tuple[np.ndarray, np.ndarray]:
-    """(level, var): the photos' residual against the fitted camera's blurred (and JPEG'd) prediction on
-    near-flat pixels, its variance in ``bins`` bins of equal count of the linear signal, and each bin's
-    mean signal. The bins depend on the renders and the fit only, not on the photos."""
-    Ss, Rs = [], []
-    for s in shots:
-        m = flat_mask(s.render, s.valid, FLAT_WINDOW, NOISE_FLAT_CODES)
-        pred = _camera_image(_predict(s, fit), fit.blur_sigma_px, fit.jpeg_quality)
-        S = _signal(s, fit)
-        R = s.photo / 255.0 - pred
-        Ss.append(S[m].ravel())
-        Rs.append(R[m].ravel())
-    S, R = np.concatenate(Ss), np.concatenate(Rs)
-    keep = (S > 0.005) & (S < 0.9)
-    S, R = S[keep], R[keep]
-    if len(S) < bins * 20:
-        raise SynthgenError("too few flat pixels with depth to fit the noise")
-    edges = np.quantile(S, np.linspace(0, 1, bins + 1))
-    which = np.clip(np.searchsorted(edges, S, side="right") - 1, 0, bins - 1)
-    level = np.array([S[which == i].mean() for i in range(bins)])
-    var = np.array([R[which == i].var() for i in range(bins)])
-    return level, var
+@dataclass(frozen=True)
+class _NoiseBins:
+    """Where the noise fit measures: each shot's near-flat pixels and the fitted camera's blurred (and
+    JPEG'd) prediction there, in ``bins`` bins of equal count of the linear signal (``level``: each bin's
+    mean). They depend on the renders and the fit only, so photos simulated through the fitted camera
+    are measured in the same bins without computing them again."""
+
+    masks: list[np.ndarray]
+    preds: list[np.ndarray]  # the prediction on each shot's mask, flattened as ``photo[mask]``
+    keep: np.ndarray  # of the concatenated pixels, those in the signal range
+    which: np.ndarray  # each kept pixel's bin
+    level: np.ndarray
+
+    @classmethod
+    def of(cls, shots: list[Shot], fit: Fit, bins: int = NOISE_BINS) -> _NoiseBins:
+        masks, preds, Ss = [], [], []
+        for s in shots:
+            m = flat_mask(s.render, s.valid, FLAT_WINDOW, NOISE_FLAT_CODES)
+            masks.append(m)
+            preds.append(_camera_image(_predict(s, fit), fit.blur_sigma_px, fit.jpeg_quality)[m].ravel())
+            Ss.append(_signal(s, fit)[m].ravel())
+        S = np.concatenate(Ss)
+        keep = (S > 0.005) & (S < 0.9)
+        S = S[keep]
+        if len(S) < bins * 20:
+            raise SynthgenError("too few flat pixels with depth to fit the noise")
+        edges = np.quantile(S, np.linspace(0, 1, bins + 1))
+        which = np.clip(np.searchsorted(edges, S, side="right") - 1, 0, bins - 1)
+        level = np.array([S[which == i].mean() for i in range(bins)])
+        return cls(masks, preds, keep, which, level)
+
+    def variance(self, photos: list[np.ndarray]) -> np.ndarray:
+        """Per bin, the variance of the photos' residual against the prediction."""
+        R = np.concatenate([(p / 255.0)[m].ravel() - pred for p, m, pred in zip(photos, self.masks, self.preds)])
+        R = R[self.keep]
+        return np.array([R[self.which == i].var() for i in range(len(self.level))])
+
+
+def _noise_bins(shots: list[Shot], fit: Fit) -> tuple[np.ndarray, np.ndarray]:
+    """(level, var) of the shots' photos in their ``_NoiseBins``."""
+    bins = _NoiseBins.of(shots, fit)
+    return bins.level, bins.variance([s.photo for s in shots])
 
 
 def _noise_model(level: np.ndarray, fit: Fit, a: float, b: float) -> np.ndarray:
     """The residual's variance that a and b give at ``level`` through the fit's response, 8-bit rounding and
     blur (the blur keeps the sum of its squared weights of the variance, and rounds once more)."""
-    q = 1.0 / (12 * 255.0**2)  # rounding to 8 bits: before the blur, and of the blur's own 8-bit output
+    q = ROUNDING_VAR  # rounding to 8 bits: before the blur, and of the blur's own 8-bit output
     after = q if fit.blur_sigma_px > 0.05 and fit.jpeg_quality is None else 0.0
     return _kernel_energy(fit.blur_sigma_px) * (_moments(level, fit.gamma, a, b)[1] + q) + after
 
@@ -436,18 +457,17 @@ def _fit_noise(shots: list[Shot], fit: Fit, seed: int = 0) -> tuple[float, float
     the photos' variance divided per bin by the share of the model's variance the JPEG kept (simulated
     over model, within a factor JPEG_MAX_CHANGE) before fitting again; ``JPEG_NOISE_ROUNDS`` times (the
     steps over-relaxed), unless the noise is under an 8-bit step."""
-    level, var = _noise_bins(shots, fit)
+    bins = _NoiseBins.of(shots, fit)
+    level, var = bins.level, bins.variance([s.photo for s in shots])
     a, b = _fit_ab(level, var, fit)
     if fit.jpeg_quality is None:
         return a, b
-    q = 1.0 / (12 * 255.0**2)
     for _ in range(JPEG_NOISE_ROUNDS):
-        if a * float(np.median(level)) + b**2 < q:  # noise under an 8-bit step: nothing for a JPEG to take
+        if a * float(np.median(level)) + b**2 < ROUNDING_VAR:  # noise under an 8-bit step: nothing to take
             break
         trial = dataclasses.replace(fit, noise_gain=a, read_noise=b)
         camera = trial.effects()
-        simulated = [dataclasses.replace(s, photo=camera.apply(s.render, s.intr, seed, s.index)[0]) for s in shots]
-        _, var_sim = _noise_bins(simulated, trial)
+        var_sim = bins.variance([camera.apply(s.render, s.intr, seed, s.index)[0] for s in shots])
         # what the JPEG made of the noise's variance, per level: mostly less (its quantisation removes
         # noise), in places more (its blocks and ringing against the prediction's); bounded
         kept = np.clip(var_sim / _noise_model(level, trial, a, b**2), 1 / JPEG_MAX_CHANGE, JPEG_MAX_CHANGE)
