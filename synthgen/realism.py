@@ -422,12 +422,6 @@ class _NoiseBins:
         return np.array([R[self.which == i].var() for i in range(len(self.level))])
 
 
-def _noise_bins(shots: list[Shot], fit: Fit) -> tuple[np.ndarray, np.ndarray]:
-    """(level, var) of the shots' photos in their ``_NoiseBins``."""
-    bins = _NoiseBins.of(shots, fit)
-    return bins.level, bins.variance([s.photo for s in shots])
-
-
 def _noise_model(level: np.ndarray, fit: Fit, a: float, b: float) -> np.ndarray:
     """The residual's variance that a and b give at ``level`` through the fit's response, 8-bit rounding and
     blur (the blur keeps the sum of its squared weights of the variance, and rounds once more)."""

@@ -113,7 +113,8 @@ def test_noise_fitted_on_jpeg_photos_is_corrected_by_simulation(texture):
     fitting, _ = split(shots)
     fit = fit_camera(fitting)
     assert fit.jpeg_quality == 88
-    level, var = realism._noise_bins(fitting, fit)
+    bins = realism._NoiseBins.of(fitting, fit)
+    level, var = bins.level, bins.variance([s.photo for s in fitting])
     a0, b0 = realism._fit_ab(level, var, fit)  # the variance model alone
     print(
         f"\n{texture.__name__}: a {fit.noise_gain:.3g} (1e-3; {a0:.3g} uncorrected), "
