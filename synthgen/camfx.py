@@ -461,9 +461,9 @@ class Drawn:
         self, lin: np.ndarray, intr: Intrinsics, rng: np.random.Generator | None, gains_applied: bool = False
     ) -> np.ndarray:
         """Exposure, white balance, vignetting and noise on HxWx3 float32 linear light (not clipped; in place)."""
-        if self.vignetting is not None:
-            import cv2
+        import cv2
 
+        if self.vignetting is not None:
             # One map per channel: numpy broadcasting an HxWx1 map runs some 15 times slower.
             cv2.multiply(lin, _vignetting_map3(intr, self.vignetting), dst=lin)
         g = self.gains().astype(np.float32)
@@ -472,8 +472,6 @@ class Drawn:
         a = np.float32(self.noise_gain or 0.0)
         b = np.float32((self.read_noise or 0.0) ** 2)
         if rng is not None and (a > 0 or b > 0):
-            import cv2
-
             z = standard_normal(rng, lin.shape)
             sd = np.multiply(lin, a)  # a >= 0: max(lin, 0) a = max(lin a, 0)
             # OpenCV's threshold (max with 0), sqrt, product and sum: IEEE single precision as numpy's,
