@@ -51,6 +51,7 @@ CAMFX_STREAM = 0x43414D58  # "CAMX": each sample's camera effects draw from thei
 RESPONSES = ("srgb", "gamma", "table")
 LUT_LEVELS = 65536  # a measured response table: linear light quantised to 16 bits, then its 8-bit code
 NORMAL_LEVELS = 256  # the noise's normal deviates: 8-bit uniforms through the inverse normal CDF
+STRIP_ROWS = 64  # the linear steps run 64 rows at a time (measured: 32 and 64 fastest, 8 and 480 slowest)
 SRGB_TOE = 0.0031308  # IEC 61966-2-1: linear light at or below it is encoded by the straight segment
 
 Param = float | tuple[float, float]  # a value, or a range drawn per sample
@@ -461,27 +462,63 @@ class Drawn:
         self, lin: np.ndarray, intr: Intrinsics, rng: np.random.Generator | None, gains_applied: bool = False
     ) -> np.ndarray:
         """Exposure, white balance, vignetting and noise on HxWx3 float32 linear light (not clipped; in place)."""
+        self._sensor(lin, intr, rng, None, None, gains_applied)
+        return lin
+
+    def _sensor(
+        self,
+        src: np.ndarray,
+        intr: Intrinsics,
+        rng: np.random.Generator | None,
+        decode: np.ndarray | None,
+        response: Response | None,
+        gains_applied: bool = False,
+    ) -> np.ndarray:
+        """The linear steps, ``STRIP_ROWS`` rows at a time (each strip's buffers stay in the core's cache
+        through all of them): ``src`` is an 8-bit image decoded by the 1x256x3 table ``decode`` (which
+        holds the gains), or float32 linear light, overwritten. Returns the 8-bit codes of ``response``,
+        or without one the linear light (``src``). The noise's deviates are drawn for the whole image
+        first, in its pixel order: the strips change the cost, not the values."""
         import cv2
 
-        if self.vignetting is not None:
-            # One map per channel: numpy broadcasting an HxWx1 map runs some 15 times slower.
-            cv2.multiply(lin, _vignetting_map3(intr, self.vignetting), dst=lin)
+        h, w = src.shape[:2]
+        vig = None if self.vignetting is None else _vignetting_map3(intr, self.vignetting)
         g = self.gains().astype(np.float32)
-        if not gains_applied and not np.all(g == 1):
-            np.multiply(lin, g, out=lin)
+        gains = None if gains_applied or decode is not None or np.all(g == 1) else g
         a = np.float32(self.noise_gain or 0.0)
-        b = np.float32((self.read_noise or 0.0) ** 2)
-        if rng is not None and (a > 0 or b > 0):
-            z = standard_normal(rng, lin.shape)
-            sd = np.multiply(lin, a)  # a >= 0: max(lin, 0) a = max(lin a, 0)
-            # OpenCV's threshold (max with 0), sqrt, product and sum: IEEE single precision as numpy's,
-            # in a half to a tenth of the time.
-            cv2.threshold(sd, 0.0, 0.0, cv2.THRESH_TOZERO, dst=sd)
-            sd += b
-            cv2.sqrt(sd, dst=sd)
-            cv2.multiply(sd, z, dst=z)
-            cv2.add(lin, z, dst=lin)
-        return lin
+        b = (self.read_noise or 0.0) ** 2
+        bits = noise_bits(rng, src.shape) if rng is not None and (a > 0 or b > 0) else None
+        rows = min(h, STRIP_ROWS)
+        buf = np.empty((rows, w, 3), np.float32) if decode is not None else None
+        if bits is not None:
+            z_buf, sd_buf = np.empty((2, rows, w, 3), np.float32)
+            b_buf = np.full((rows, w, 3), b, np.float32)
+        out = src if response is None else np.empty((h, w, 3), np.uint8)
+        for r0 in range(0, h, STRIP_ROWS):
+            r = slice(r0, min(h, r0 + STRIP_ROWS))
+            m = r.stop - r0
+            if buf is None:
+                lin = src[r]
+            else:
+                assert decode is not None
+                lin = cv2.LUT(src[r], decode, dst=buf[:m])  # decode x gains
+            if vig is not None:
+                # One map per channel: numpy broadcasting an HxWx1 map runs some 15 times slower.
+                cv2.multiply(lin, vig[r], dst=lin)
+            if gains is not None:
+                np.multiply(lin, gains, out=lin)
+            if bits is not None:
+                z = cv2.LUT(bits[r], normal_table(), dst=z_buf[:m])
+                # sd = sqrt(max(a x + b, 0)) (x >= 0 here: max only keeps a stray negative from a NaN);
+                # then x + sd z, in one pass: OpenCV's products and sums are IEEE single precision as
+                # numpy's, in a half to a tenth of the time
+                sd = cv2.scaleAdd(lin, float(a), b_buf[:m], dst=sd_buf[:m])
+                cv2.threshold(sd, 0.0, 0.0, cv2.THRESH_TOZERO, dst=sd)
+                cv2.sqrt(sd, dst=sd)
+                cv2.accumulateProduct(sd, z, lin)
+            if response is not None:
+                encode_8bit(lin, response, out=out[r])
+        return out
 
     def still_motion(self, T_local_from_cam: np.ndarray) -> FrameMotion | None:
         """A still's motion within its frame: the pose ``T_local_from_cam`` moving at the drawn
@@ -523,13 +560,13 @@ class Drawn:
         blurred = None
         if linear:
             decode = (SRGB_DECODE[:, None] * self.gains()[None, :]).astype(np.float32)[None]
-            lin: np.ndarray = cv2.LUT(rgb, decode)  # decode x gains
             if self.blurs(depth, motion):
                 assert depth is not None and motion is not None and self.exposure_time_s is not None
+                lin: np.ndarray = cv2.LUT(rgb, decode)  # decode x gains
                 blurred = motion_blur(lin, depth, intr, motion, self.exposure_time_s, self.readout_time_s)
-                lin = blurred.image
-            lin = self.linear_stage(lin, intr, rng, gains_applied=True)
-            out = encode_8bit(lin, self.response)
+                out = self._sensor(blurred.image, intr, rng, None, self.response, gains_applied=True)
+            else:
+                out = self._sensor(rgb, intr, rng, decode, self.response)
         out = blur(out, self.blur_sigma_px, self.psf)
         if self.jpeg_quality is not None:
             out = jpeg_round_trip(out, self.jpeg_quality)
@@ -545,21 +582,26 @@ def normal_table() -> np.ndarray:
     return (t / t.std()).astype(np.float32)
 
 
-def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    """float32 N(0, 1) deviates: 8 random bits each through the inverse normal CDF, one OpenCV table
-    lookup (some seven times cheaper than numpy's ziggurat). Variance 1 exactly; 256 levels, so the
-    tails stop at 2.9 sigma (0.4 % of a Gaussian's draws lie beyond): noise at the scale of an 8-bit
-    code, where the levels' steps (0.01 sigma in the middle, 0.37 at the outermost) are under one code."""
-    import cv2
-
+def noise_bits(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """uint8 uniforms of ``shape`` for the noise's deviates: the bytes of ``rng.bytes(n)``."""
     n = int(np.prod(shape))
     if n % 8 == 0 and sys.byteorder == "little":
         # The same bytes as ``rng.bytes(n)`` (which draws 32-bit halves of the same 64-bit outputs,
         # low half first), several times faster.
-        bits = rng.bit_generator.random_raw(n // 8).view(np.uint8)
-    else:
-        bits = np.frombuffer(rng.bytes(n), dtype=np.uint8)
-    return cv2.LUT(bits.reshape(n, 1), normal_table()).reshape(shape)
+        return rng.bit_generator.random_raw(n // 8).view(np.uint8).reshape(shape)
+    return np.frombuffer(rng.bytes(n), dtype=np.uint8).reshape(shape)
+
+
+def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """float32 N(0, 1) deviates: 8 random bits each (``noise_bits``) through the inverse normal CDF, one
+    OpenCV table lookup (some seven times cheaper than numpy's ziggurat). Variance 1 exactly; 256 levels,
+    so the tails stop at 2.9 sigma (0.4 % of a Gaussian's draws lie beyond): noise at the scale of an
+    8-bit code, where the levels' steps (0.01 sigma in the middle, 0.37 at the outermost) are under one
+    code."""
+    import cv2
+
+    bits = noise_bits(rng, shape)
+    return cv2.LUT(bits.reshape(-1, 1), normal_table()).reshape(shape)
 
 
 def _power(x: np.ndarray, p: float) -> None:
@@ -571,9 +613,9 @@ def _power(x: np.ndarray, p: float) -> None:
     cv2.exp(x, dst=x)
 
 
-def encode_8bit(lin: np.ndarray, response: Response) -> np.ndarray:
+def encode_8bit(lin: np.ndarray, response: Response, out: np.ndarray | None = None) -> np.ndarray:
     """The 8-bit codes of the ``response`` at linear light ``lin`` (float32, clipped to [0, 1] here;
-    overwritten). sRGB and gammas in float32 per pixel (OpenCV's log and exp, within 2e-7 of the
+    overwritten), into ``out`` if given. sRGB and gammas in float32 per pixel (OpenCV's log and exp, within 2e-7 of the
     curve), rounded to the nearest code, half to even: ``rint(255 encode(x))`` but where 255 encode(x)
     lies within 1e-4 of a half. A measured table: linear quantised to 16 bits, then the table's code
     there (``_lut``), one lookup."""
@@ -584,18 +626,18 @@ def encode_8bit(lin: np.ndarray, response: Response) -> np.ndarray:
         lin += np.float32(0.5)
         cv2.threshold(lin, 0.0, 0.0, cv2.THRESH_TOZERO, dst=lin)  # clip to [0, 65535], as np.clip
         cv2.threshold(lin, LUT_LEVELS - 1, 0.0, cv2.THRESH_TRUNC, dst=lin)
-        return np.take(_lut(response), lin.astype(np.uint16), mode="clip")
+        return np.take(_lut(response), lin.astype(np.uint16), mode="clip", out=out)
     cv2.threshold(lin, 0.0, 0.0, cv2.THRESH_TOZERO, dst=lin)  # negatives (noise) to 0; above 1 saturates
     if response.kind == "gamma":
         _power(lin, 1 / response.gamma)
-        return cv2.convertScaleAbs(lin, alpha=255.0)
+        return cv2.convertScaleAbs(lin, dst=out, alpha=255.0)
     # sRGB: the straight segment, 12.92 x, up to SRGB_TOE (numpy's comparison: OpenCV's with a number
     # compares only the first channel in some versions); the mask per channel, 1 where it applies
     toe = cv2.convertScaleAbs(lin, alpha=255.0 * 12.92)
     mask = np.less_equal(lin, np.float32(SRGB_TOE)).view(np.uint8)
     _power(lin, 1 / 2.4)
     # 255 (1.055 x^(1/2.4) - 0.055), saturated; |.| of a negative only below 8.3e-4, inside the toe
-    out = cv2.convertScaleAbs(lin, alpha=255.0 * 1.055, beta=-255.0 * 0.055)
+    out = cv2.convertScaleAbs(lin, dst=out, alpha=255.0 * 1.055, beta=-255.0 * 0.055)
     cv2.copyTo(toe, mask, dst=out)  # the toe where x <= SRGB_TOE (mask per channel)
     return out
 
