@@ -509,11 +509,10 @@ class Drawn:
                 np.multiply(lin, gains, out=lin)
             if bits is not None:
                 z = cv2.LUT(bits[r], normal_table(), dst=z_buf[:m])
-                # sd = sqrt(max(a x + b, 0)) (x >= 0 here: max only keeps a stray negative from a NaN);
-                # then x + sd z, in one pass: OpenCV's products and sums are IEEE single precision as
-                # numpy's, in a half to a tenth of the time
+                # sd = sqrt(a x + b) (light x >= 0: the decode, gains, vignetting and motion blur are
+                # not negative), then x + sd z in one pass: OpenCV's products and sums are IEEE single
+                # precision as numpy's, in a half to a tenth of the time
                 sd = cv2.scaleAdd(lin, float(a), b_buf[:m], dst=sd_buf[:m])
-                cv2.threshold(sd, 0.0, 0.0, cv2.THRESH_TOZERO, dst=sd)
                 cv2.sqrt(sd, dst=sd)
                 cv2.accumulateProduct(sd, z, lin)
             if response is not None:

@@ -134,10 +134,13 @@ def wait_for_moment(proc: subprocess.Popen, out: Path, rng: random.Random, needs
     delay = rng.uniform(0.0, 2.0)
     deadline = time.monotonic() + 120
     started = None
+    workers_up = not needs_worker  # walking /proc takes milliseconds: only until the workers are seen
     while proc.poll() is None and time.monotonic() < deadline:
         if started is None and (out / ".synthgen" / "job.json").exists():
             started = time.monotonic()  # the job has claimed its output: from here on it is "running"
-        if started is not None and (not needs_worker or blender_workers(proc.pid)):
+        if started is not None and not workers_up:
+            workers_up = bool(blender_workers(proc.pid))
+        if started is not None and workers_up:
             if kind == "after a pack" and len(list((out / "shards").glob("*.tar"))) >= k:
                 return f"{kind} ({k} shards)"
             if kind == "after a staged sample" and len(list((out / ".synthgen" / "staging").glob("*.json"))) >= 1:
