@@ -282,6 +282,16 @@ def _moments(S: np.ndarray, gamma: float, a: float, b: float) -> tuple[np.ndarra
     return mean, np.maximum(var, 0.0)
 
 
+def _expected(S: np.ndarray, gamma: float, a: float, b: float) -> np.ndarray:
+    """The encoded value's mean E f(clip(S + n)) at linear light ``S``: with noise, from a table over S
+    (noise through a curved response lowers the mean; a fit that left it out would take it for the
+    response, and at edges for a narrower blur); without, f(clip(S))."""
+    if a > 0 or b > 0:
+        grid = np.linspace(0.0, 1.0, 513)
+        return np.interp(np.clip(S, 0, 1), grid, _moments(grid, gamma, a, b)[0])
+    return np.clip(S, 0, 1) ** (1.0 / gamma)
+
+
 def _photometric(d: _Data, fit: Fit | None) -> Fit:
     """Step 1 (and 4, given a noise fit): gains, gamma, k1, k2 by least squares on flat pixels."""
     from scipy.optimize import least_squares
@@ -295,16 +305,11 @@ def _photometric(d: _Data, fit: Fit | None) -> Fit:
     else:
         x0 = np.array([fit.gamma, *np.log(fit.gains), *fit.vignetting])
         a, b = fit.noise_gain, fit.read_noise**2
-    grid = np.linspace(0.0, 1.0, 513)
 
     def residual(x: np.ndarray) -> np.ndarray:
         gamma, lg, k1, k2 = x[0], x[1:4], x[4], x[5]
         S = np.exp(lg)[d.c] * np.maximum(1 + k1 * d.r2 + k2 * d.r2**2, 1e-6) * d.L
-        if a > 0 or b > 0:  # the noise's bias of the mean, from a table over S
-            mean = np.interp(np.clip(S, 0, 1), grid, _moments(grid, gamma, a, b)[0])
-        else:
-            mean = np.clip(S, 0, 1) ** (1.0 / gamma)
-        return mean - d.P
+        return _expected(S, gamma, a, b) - d.P
 
     sol = least_squares(residual, x0, x_scale="jac", method="trf")
     x = sol.x
@@ -321,9 +326,10 @@ def _photometric(d: _Data, fit: Fit | None) -> Fit:
 
 
 def _predict(shot: Shot, fit: Fit) -> np.ndarray:
-    """The fitted camera's noiseless image of a shot's render before blur, float32 in [0, 1]."""
-    S = np.clip(_signal(shot, fit), 0, 1)
-    return (S ** (1.0 / fit.gamma)).astype(np.float32)
+    """The fitted camera's expected image of a shot's render before blur (the mean over its fitted
+    noise: the fitted blur was 1 % narrow without it), float32 in [0, 1]."""
+    S = _signal(shot, fit)
+    return _expected(S, fit.gamma, fit.noise_gain, fit.read_noise**2).astype(np.float32)
 
 
 def _signal(shot: Shot, fit: Fit) -> np.ndarray:

@@ -160,6 +160,9 @@ def test_fit_recovers_a_known_camera_within_5_percent_and_narrows_the_gap(textur
     assert fit.noise_gain == pytest.approx(1e-3, rel=0.05)
     assert fit.read_noise == pytest.approx(0.01, rel=0.05)
     assert fit.blur_sigma_px == pytest.approx(1.0, rel=0.05)
+    # tighter: measured against the noise's mean, the blur is not narrowed by the noise's bias at edges
+    # (against the noiseless prediction it came out 0.988 on the terrain here; now 0.997)
+    assert fit.blur_sigma_px == pytest.approx(1.0, rel=0.01)
     assert fit.jpeg_quality is None  # PNG photos
     rows = dict(narrowing(fit, held, seed=0))
     before, after = rows["plain render"], rows["+ blur"]
