@@ -283,21 +283,21 @@ def test_same_seed_same_bytes_other_index_other_draw():
     json.dumps(meta_a)
 
 
-@pytest.mark.parametrize("name", ["all", "dji-mini-2", "flir-ffy-u3-16s2c"])
+STRIPPED = {
+    "gamma, cos4": CameraEffects(
+        exposure_ev=0.2, vignetting="cos4", noise_gain=5e-4, read_noise=2e-3, response="gamma", gamma=2.2
+    ),
+    "table": CameraEffects(white_balance=(1.1, 1.0, 0.9), noise_gain=1e-3, response="table", response_table=IDENTITY),
+}
+
+
+@pytest.mark.parametrize("name", ["gamma, cos4", "table", "dji-mini-2", "flir-ffy-u3-16s2c"])
 def test_the_strips_change_the_cost_not_the_values(name, monkeypatch):
     """The linear steps run ``STRIP_ROWS`` rows at a time: any strip height (one row, one not dividing
     the frame, the whole frame) gives the same bytes, noise included (drawn once in pixel order)."""
     import synthgen.camfx as camfx
 
-    fx = PRESETS.get(name) or CameraEffects(
-        exposure_ev=(-0.5, 0.5),
-        white_balance=((0.9, 1.1), 1.0, (0.9, 1.1)),
-        vignetting=(-0.3, 0.05),
-        noise_gain=(1e-4, 1e-3),
-        read_noise=(1e-3, 5e-3),
-        response="gamma",
-        gamma=(2.0, 2.4),
-    )
+    fx = PRESETS.get(name) or STRIPPED[name]
     rgb = np.random.default_rng(1).integers(0, 256, (H + 3, W - 1, 3), dtype=np.uint8)
     intr = Intrinsics(W - 1, H + 3, 267.0, 268.0, 158.7, 121.2)
     outs = []
