@@ -85,9 +85,12 @@ def main() -> None:
     rgb = frame()
     print(f"camera effects on one 640x480 frame, {platform.processor() or platform.machine()}, one core")
     print(f"{'effects':<28} {'wall ms':>8} {'cpu ms':>8} {'fastest':>8}")
+    cpus = {}
     for name, fx in [*ALONE.items(), *((f"preset {k}", v) for k, v in PRESETS.items()), ("all effects", ALL)]:
-        wall, cpu, fastest = timed(fx, rgb, args.repeats)
-        print(f"{name:<28} {wall:8.2f} {cpu:8.2f} {fastest:8.2f}")
+        wall, cpus[name], fastest = timed(fx, rgb, args.repeats)
+        print(f"{name:<28} {wall:8.2f} {cpus[name]:8.2f} {fastest:8.2f}")
+    # this shared machine's speed moves by 1.5x from hour to hour: the same cost in a unit that moves with it
+    print(f"all effects cost {cpus['all effects'] / cpus['jpeg']:.2f} libjpeg round trips of the same frame (CPU)")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
