@@ -19,7 +19,9 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
    Poisson-Gaussian law give after the response, quantisation and the blur (the response's moments
    over the 256 deviates the camera draws; the blur divides the variance by the sum of its squared
    weights, and rounds to 8 bits once more);
-4. step 1 again with the noise's bias of the mean (E f(S + n) is not f(S)), then 2 and 3 again;
+4. step 1 again with the noise's bias of the mean (E f(S + n) is not f(S)), then 2 and 3 again, the
+   prediction now that mean (``_expected``: left out, edges' two sides differ by other amounts in the
+   photo than in the prediction, and the blur came out 1 % narrow, the noise 2 % low);
 0. first of all the JPEG quality, where the photos are JPEG: from their quantisation tables
    (``camfx.jpeg_quality_of``); steps 2 and 3 then compare the photo with the prediction through that
    JPEG (its blocks and chroma subsampling are not taken for blur or noise). A JPEG changes the noise's
