@@ -96,7 +96,7 @@ def test_figures_are_scikit_images_on_valid_pixels():
 def test_noise_fitted_on_jpeg_photos_is_corrected_by_simulation(texture):
     """The known camera's photos written as JPEG 88 (OpenCV's libjpeg, as a camera's own JPEG): the noise
     fitted from the variance model alone comes out far from the truth (the JPEG removes part of the
-    noise); the simulated correction brings both within 20 % (measured here: 2-16 %; uncorrected, a was 1.9-4.6x)."""
+    noise); the simulated correction brings both within 20 % (measured here: 1-12 %; uncorrected, a was 1.9-4.7x)."""
     import cv2
 
     import synthgen.realism as realism
