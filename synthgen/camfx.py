@@ -614,10 +614,10 @@ def _power(x: np.ndarray, p: float) -> None:
 
 def encode_8bit(lin: np.ndarray, response: Response, out: np.ndarray | None = None) -> np.ndarray:
     """The 8-bit codes of the ``response`` at linear light ``lin`` (float32, clipped to [0, 1] here;
-    overwritten), into ``out`` if given. sRGB and gammas in float32 per pixel (OpenCV's log and exp, within 2e-7 of the
-    curve), rounded to the nearest code, half to even: ``rint(255 encode(x))`` but where 255 encode(x)
-    lies within 1e-4 of a half. A measured table: linear quantised to 16 bits, then the table's code
-    there (``_lut``), one lookup."""
+    overwritten), into ``out`` if given. sRGB and gammas in float32 per pixel (OpenCV's log and exp,
+    within 2e-7 of the curve), rounded to the nearest code, half to even: ``rint(255 encode(x))`` but
+    where 255 encode(x) lies within 1e-4 of a half. A measured table: linear quantised to 16 bits, then
+    the table's code there (``_lut``), one lookup."""
     import cv2
 
     if response.kind == "table":

@@ -327,10 +327,11 @@ def _photometric(d: _Data, fit: Fit | None) -> Fit:
     )
 
 
-def _predict(shot: Shot, fit: Fit) -> np.ndarray:
+def _predict(shot: Shot, fit: Fit, signal: np.ndarray | None = None) -> np.ndarray:
     """The fitted camera's expected image of a shot's render before blur (the mean over its fitted
-    noise: the fitted blur was 1 % narrow without it), float32 in [0, 1]."""
-    S = _signal(shot, fit)
+    noise: the fitted blur was 1 % narrow without it), float32 in [0, 1]; ``signal``: the shot's
+    ``_signal``, where the caller has it already."""
+    S = _signal(shot, fit) if signal is None else signal
     return _expected(S, fit.gamma, fit.noise_gain, fit.read_noise**2).astype(np.float32)
 
 
@@ -411,8 +412,9 @@ class _NoiseBins:
         for s in shots:
             m = flat_mask(s.render, s.valid, FLAT_WINDOW, NOISE_FLAT_CODES)
             masks.append(m)
-            preds.append(_camera_image(_predict(s, fit), fit.blur_sigma_px, fit.jpeg_quality)[m].ravel())
-            Ss.append(_signal(s, fit)[m].ravel())
+            S = _signal(s, fit)  # once: the prediction is made from it too
+            preds.append(_camera_image(_predict(s, fit, S), fit.blur_sigma_px, fit.jpeg_quality)[m].ravel())
+            Ss.append(S[m].ravel())
         S = np.concatenate(Ss)
         keep = (S > 0.005) & (S < 0.9)
         S = S[keep]
