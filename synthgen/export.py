@@ -195,14 +195,27 @@ def euroc_lens(distortion: dict[str, Any]) -> tuple[str, list[float]]:
     return EUROC_DISTORTION[model], coeffs
 
 
+def yaml_float(value: Any) -> str:
+    """A float as YAML 1.1 (PyYAML) reads it back as the same float: ``repr``, with a fraction before any
+    exponent (PyYAML takes ``1e-05`` for a string, ``1.0e-05`` for a number; OpenCV reads both)."""
+    text = repr(float(value))
+    mantissa, e, exponent = text.partition("e")
+    if e and "." not in mantissa:
+        text = f"{mantissa}.0e{exponent}"
+    return text
+
+
 def _yaml_list(values: Any) -> str:
-    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+    return "[" + ", ".join(yaml_float(v) for v in values) + "]"
 
 
 def euroc_sensor_yaml(header: list[str], T_BS: np.ndarray, body: list[str]) -> str:
-    """A sensor.yaml as EuRoC's are: the OpenCV ``%YAML:1.0`` directive, then plain YAML."""
+    """A sensor.yaml as EuRoC's are, in plain YAML that PyYAML and OpenCV's ``cv::FileStorage`` both read:
+    the standard ``%YAML 1.1`` directive and ``---`` (FileStorage opens no YAML file without a directive;
+    OpenCV's own ``%YAML:1.0`` is one that PyYAML refuses), then EuRoC's keys and comments."""
     lines = [
-        "%YAML:1.0",
+        "%YAML 1.1",
+        "---",
         *header,
         "",
         "# Sensor extrinsics wrt. the body-frame.",
@@ -224,7 +237,7 @@ def camera_sensor_yaml(comment: str, T_BS: np.ndarray, meta: dict[str, Any], rat
         T_BS,
         [
             "# Camera specific definitions.",
-            f"rate_hz: {float(rate_hz)!r}",
+            f"rate_hz: {yaml_float(rate_hz)}",
             f"resolution: [{int(meta['width'])}, {int(meta['height'])}]",
             "camera_model: pinhole",
             f"intrinsics: {_yaml_list([K[0][0], K[1][1], K[0][2], K[1][2]])} #fu, fv, cu, cv",
@@ -240,10 +253,10 @@ def imu_sensor_yaml(imu: dict[str, Any]) -> str:
         ["# General sensor definitions.", "sensor_type: imu", "comment: synthgen IMU (the body frame)"],
         np.eye(4),
         [
-            f"rate_hz: {float(imu['rate_hz'])!r}",
+            f"rate_hz: {yaml_float(imu['rate_hz'])}",
             "",
             "# inertial sensor noise model parameters (static); zeros: rendered without --imu-noise",
-            *(f"{k}: {float(noise.get(k, 0.0))!r}" for k in IMU_NOISE_KEYS),
+            *(f"{k}: {yaml_float(noise.get(k, 0.0))}" for k in IMU_NOISE_KEYS),
         ],
     )
 

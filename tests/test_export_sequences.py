@@ -79,11 +79,50 @@ def export_cli(src: Path, out: Path, fmt: str) -> None:
 
 
 def read_euroc_yaml(path: Path) -> dict:
-    """A EuRoC sensor.yaml: YAML behind OpenCV's ``%YAML:1.0`` directive, which PyYAML does not take."""
-    lines = path.read_text().splitlines()
-    if lines and lines[0].startswith("%YAML:"):
-        lines = lines[1:]
-    return yaml.safe_load("\n".join(lines))
+    """A EuRoC sensor.yaml, as Python VIO tools read it: PyYAML's ``safe_load`` of the whole file."""
+    with open(path) as f:
+        return yaml.safe_load(f)
+
+
+def read_opencv_yaml(path: Path) -> dict:
+    """The same file through OpenCV's ``cv::FileStorage`` (as C++ tools read it), walked into Python values."""
+
+    def value(node):
+        if node.isMap():
+            return {key: value(node.getNode(key)) for key in node.keys()}
+        if node.isSeq():
+            return [value(node.at(i)) for i in range(node.size())]
+        if node.isInt():
+            return int(node.real())
+        if node.isReal():
+            return node.real()
+        return node.string()
+
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        return value(fs.root())
+    finally:
+        fs.release()
+
+
+def assert_both_readers_agree(path: Path) -> dict:
+    """PyYAML and OpenCV read every key of ``path`` to the same values, every number a number (not a string)."""
+    py, cv = read_euroc_yaml(path), read_opencv_yaml(path)
+    assert py == cv, (path, py, cv)
+
+    def numbers_are_numbers(v):
+        if isinstance(v, dict):
+            for x in v.values():
+                numbers_are_numbers(x)
+        elif isinstance(v, list):
+            for x in v:
+                numbers_are_numbers(x)
+        elif isinstance(v, str):
+            with pytest.raises(ValueError):
+                float(v)
+
+    numbers_are_numbers(py)
+    return py
 
 
 def read_euroc_csv(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -153,6 +192,10 @@ def test_euroc_reads_back(flights, clips, tmp_path):
             assert int(stamp) == ns(frame.meta["t"])
             np.testing.assert_array_equal(read_exr_y(mav / "depth0" / "data" / name), frame.depth)
 
+        for yaml_file in sorted(mav.glob("*/sensor.yaml")):
+            assert_both_readers_agree(yaml_file)
+        assert {p.parent.name for p in mav.glob("*/sensor.yaml")} == {"cam0", "depth0", "imu0"}
+        assert (mav / "cam0" / "sensor.yaml").read_text().startswith("%YAML 1.1\n---\n# General sensor definitions.")
         cam = read_euroc_yaml(mav / "cam0" / "sensor.yaml")
         meta = clip[0].meta
         K = np.asarray(meta["K"])
@@ -260,3 +303,29 @@ def test_a_rational_lens_has_no_euroc_model(tmp_path):
     done = cli_in_process("export", str(src), "--out", str(tmp_path / "x"), "--format", "euroc")
     assert done.returncode == 1 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert "8 coefficients" in done.stderr and not (tmp_path / "x").exists()
+
+
+def test_euroc_yaml_numbers_read_back_as_the_same_floats(tmp_path):
+    """An IMU's noise in Kalibr's magnitudes (1e-05 is a string to PyYAML unless written 1.0e-05) and a lens's
+    coefficients come back from PyYAML and from OpenCV as the floats that were written."""
+    from synthgen.export import IMU_NOISE_KEYS, camera_sensor_yaml, imu_sensor_yaml
+
+    noise = dict(zip(IMU_NOISE_KEYS, (1.6968e-04, 1.9393e-05, 2.0e-3, 3e-03)))
+    imu = tmp_path / "imu.yaml"
+    imu.write_text(imu_sensor_yaml({"rate_hz": 200, "noise": noise}))
+    got = assert_both_readers_agree(imu)
+    assert {k: got[k] for k in IMU_NOISE_KEYS} == noise and got["rate_hz"] == 200.0
+    meta = {
+        "K": [[400.0, 0, 320.5], [0, 401.0, 240.25], [0, 0, 1]],
+        "width": 640,
+        "height": 480,
+        "distortion": {"model": "radtan", "coeffs": [-0.28, 7e-05, 1e-06, -2.5e-07, 0.0]},
+    }
+    cam = tmp_path / "cam.yaml"
+    T_BS = np.eye(4)
+    T_BS[:3, 3] = (1e-05, -0.02, 0.1)
+    cam.write_text(camera_sensor_yaml("cam0", T_BS, meta, 20))
+    got = assert_both_readers_agree(cam)
+    assert got["distortion_coefficients"] == [-0.28, 7e-05, 1e-06, -2.5e-07]
+    assert got["intrinsics"] == [400.0, 401.0, 320.5, 240.25] and got["rate_hz"] == 20.0
+    np.testing.assert_array_equal(euroc_matrix(got["T_BS"]), T_BS)
