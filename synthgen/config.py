@@ -308,6 +308,10 @@ class RenderConfig:
             raise SynthgenError(f"--imu must be a positive rate (samples per second), got {self.imu:g}")
         if self.imu is None and (self.imu_extrinsics is not None or self.imu_noise is not None):
             raise SynthgenError("--imu-extrinsics and --imu-noise need --imu HZ")
+        if self.imu is not None:  # its mount and its noise file, read before the output folder is made
+            from synthgen.imu import ImuSettings  # scipy's splines: imported only for a job with an IMU
+
+            ImuSettings.of(self.imu, self.imu_extrinsics, self.imu_noise)
 
     def _validate_log(self) -> None:
         given = [f"--{k.replace('_', '-')}" for k in LOG_SETTINGS if getattr(self, k) is not None]

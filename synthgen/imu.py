@@ -18,8 +18,10 @@ Conventions:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -137,6 +139,55 @@ def read_imu_noise(path: str | Path) -> ImuNoise:
     if not values["update_rate_hz"] > 0:
         raise SynthgenError(f"IMU noise file {path}: update_rate must be positive, got {data['update_rate']!r}")
     return ImuNoise(**values)
+
+
+IMU_CONVENTION = {
+    "columns": "t ax ay az wx wy wz: s, specific force m/s^2, angular velocity rad/s, in the IMU frame",
+    "window": "samples at k / rate in (t of the previous frame, t of this frame]; the first frame: its own instant",
+    "gravity_mps2": 9.80665,
+    "world_up": "+z",
+}
+
+
+@dataclass(frozen=True)
+class ImuSettings:
+    rate_hz: float
+    T_cam_from_imu: np.ndarray
+    noise: ImuNoise | None
+
+    @classmethod
+    def of(
+        cls, rate_hz: float | None, extrinsics: Sequence[float] | None, noise_file: str | None
+    ) -> ImuSettings | None:
+        """A job's IMU from its settings (--imu, --imu-extrinsics, --imu-noise), checked; None without --imu."""
+        if rate_hz is None:
+            return None
+        T = np.eye(4) if extrinsics is None else np.asarray(extrinsics, np.float64)
+        if T.size != 16:
+            raise SynthgenError(f"--imu-extrinsics takes 16 numbers (T_cam_from_imu, row-major), got {T.size}")
+        T = check_rigid(T.reshape(4, 4), "--imu-extrinsics (T_cam_from_imu)")
+        return cls(float(rate_hz), T, read_imu_noise(noise_file) if noise_file else None)
+
+    def record(self) -> dict[str, Any]:
+        noise = (
+            None
+            if self.noise is None
+            else {
+                k: getattr(self.noise, k)
+                for k in (
+                    "accelerometer_noise_density",
+                    "accelerometer_random_walk",
+                    "gyroscope_noise_density",
+                    "gyroscope_random_walk",
+                )
+            }
+        )
+        return {
+            "rate_hz": self.rate_hz,
+            "T_cam_from_imu": self.T_cam_from_imu.tolist(),
+            "noise": noise,
+            **IMU_CONVENTION,
+        }
 
 
 def imu_rng(seed: int, sequence: int) -> np.random.Generator:

@@ -27,11 +27,10 @@ import numpy as np
 from synthgen.camera import Intrinsics
 from synthgen.config import RenderConfig, intrinsics_of
 from synthgen.dataset.members import encoded
-from synthgen.errors import SynthgenError
 from synthgen.flow import forward_flow
 from synthgen.geodesy import crs_of_mesh
 from synthgen.gsd import TextureGsd, gsd_of
-from synthgen.imu import ImuNoise, add_imu_noise, imu_rng, imu_samples, read_imu_noise
+from synthgen.imu import ImuSettings, add_imu_noise, imu_rng, imu_samples
 from synthgen.logs.imu_check import imu_check_lines
 from synthgen.logs.replay import LogOptions, is_log
 from synthgen.mesh import Mesh
@@ -49,19 +48,12 @@ from synthgen.records import (
     gsd_distribution,
 )
 from synthgen.render.session import Frame
-from synthgen.rigid import check_rigid
 from synthgen.rolling import RollingShutter
 from synthgen.trajectory import MotionLimits, off_nadir_deg, world_from_local
 from synthgen.visibility import surface_depth
 
 PLANS_KEPT = 4  # plans cached per source: a worker renders its sequences one after the other
 SUN_STREAM = 0x53554E  # "SUN": a sequence's sun (lit shading) from a stream of its own
-IMU_CONVENTION = {
-    "columns": "t ax ay az wx wy wz: s, specific force m/s^2, angular velocity rad/s, in the IMU frame",
-    "window": "samples at k / rate in (t of the previous frame, t of this frame]; the first frame: its own instant",
-    "gravity_mps2": 9.80665,
-    "world_up": "+z",
-}
 
 
 @dataclass(frozen=True)
@@ -76,44 +68,6 @@ class FramePose:
     frame: int
     t_s: float
     intrinsics: Intrinsics | None = None  # the job's camera
-
-
-@dataclass(frozen=True)
-class ImuSettings:
-    rate_hz: float
-    T_cam_from_imu: np.ndarray
-    noise: ImuNoise | None
-
-    @classmethod
-    def of(cls, config: RenderConfig) -> ImuSettings | None:
-        if config.imu is None:
-            return None
-        T = np.eye(4) if config.imu_extrinsics is None else np.asarray(config.imu_extrinsics, np.float64)
-        if T.size != 16:
-            raise SynthgenError(f"--imu-extrinsics takes 16 numbers (T_cam_from_imu, row-major), got {T.size}")
-        T = check_rigid(T.reshape(4, 4), "--imu-extrinsics (T_cam_from_imu)")
-        return cls(float(config.imu), T, read_imu_noise(config.imu_noise) if config.imu_noise else None)
-
-    def record(self) -> dict[str, Any]:
-        noise = (
-            None
-            if self.noise is None
-            else {
-                k: getattr(self.noise, k)
-                for k in (
-                    "accelerometer_noise_density",
-                    "accelerometer_random_walk",
-                    "gyroscope_noise_density",
-                    "gyroscope_random_walk",
-                )
-            }
-        )
-        return {
-            "rate_hz": self.rate_hz,
-            "T_cam_from_imu": self.T_cam_from_imu.tolist(),
-            "noise": noise,
-            **IMU_CONVENTION,
-        }
 
 
 def planner_settings(config: RenderConfig, intr: Intrinsics, mesh: Mesh) -> Any:
@@ -209,7 +163,7 @@ class SequenceSource:
             mesh.offset,
             planner_settings(config, intr, mesh),
             SimulatedRadar.of(config),
-            ImuSettings.of(config),
+            ImuSettings.of(config.imu, config.imu_extrinsics, config.imu_noise),
             SimulatedCamera.of(config),
             lidar=SimulatedLidar.of(config),
             gsd=gsd_of(config, mesh, caster if checks is mesh else None),
@@ -360,7 +314,7 @@ class SequenceSource:
 
 def sequence_record(config: RenderConfig) -> dict[str, Any]:
     """What the manifest says of a sequence job."""
-    imu = ImuSettings.of(config)
+    imu = ImuSettings.of(config.imu, config.imu_extrinsics, config.imu_noise)
     return {
         "kind": "sequence",
         "sequence": {

@@ -74,6 +74,56 @@ def test_bad_mesh_files(tmp_path, faceless_obj):
         assert not out.exists()
 
 
+SEQUENCE = ["--trajectory", "random", "--sequences", "1", "--frames", "2", "--n", "2"]
+# Every setting that names a file, each with the rest of a job it belongs to, and its needle.
+FILE_SETTINGS = {
+    "--config": (["--n", "1"], "config file"),
+    "--camera": (["--n", "1"], "camera file"),
+    "--radar": (["--n", "1"], "radar model file"),
+    "--lidar": (["--n", "1"], "lidar model file"),
+    "--camera-effects": (["--n", "1"], "camera effects file"),
+    "--imu-noise": ([*SEQUENCE, "--imu", "100"], "IMU noise file"),
+    "--trajectory": (["--sequences", "1", "--frames", "2", "--n", "2"], "pose file"),
+    "--poses": ([], "pose source"),
+}
+BAD_FILES = {
+    "not YAML": "key: [1, 2\n",
+    "a string": "hello\n",
+    "a list": "- 1\n- 2\n",
+    "a mapping of nothing it knows": "colour: blue\n",
+    "missing": None,
+}
+
+
+@pytest.mark.parametrize("setting", FILE_SETTINGS)
+def test_every_bad_settings_file_is_one_line_and_writes_nothing(tmp_path, setting):
+    """Each file a setting names, unreadable or of the wrong shape, is refused in one line before the output
+    folder is made (a bad --imu-noise once left OUT/.synthgen behind)."""
+    rest, needle = FILE_SETTINGS[setting]
+    for i, (what, text) in enumerate(BAD_FILES.items()):
+        bad = tmp_path / f"bad{i}.yaml"
+        if text is not None:
+            bad.write_text(text)
+        out = tmp_path / f"out{i}"
+        result = cli_in_process("render", "--mesh", str(DEMO_MESH), "--out", str(out), *SMALL, *rest, setting, str(bad))
+        assert result.returncode != 0, (setting, what)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in result.stderr, (setting, what, lines)
+        assert needle in lines[0] or str(bad) in lines[0], (setting, what, lines[0])
+        assert not out.exists(), (setting, what, sorted(p.name for p in out.rglob("*")))
+
+
+def test_a_bad_imu_mount_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    not_rigid = ["2", *"0 0 0 0 1 0 0 0 0 1 0 0 0 0 1".split()]
+    result = cli_in_process(
+        "render", "--mesh", str(DEMO_MESH), "--out", str(out), *SMALL, *SEQUENCE, "--imu", "100",
+        "--imu-extrinsics", *not_rigid,
+    )  # fmt: skip
+    assert_clean_error(result, "--imu-extrinsics (T_cam_from_imu) must be a rigid transform", out)
+    assert not out.exists()
+
+
 def test_unwritable_output_directory(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
