@@ -147,7 +147,8 @@ def iso_table(full_well_e: float, read_e: float, base_iso: float, isos: tuple[fl
 # ASSUMPTIONS, not a measured datasheet of this camera: about 10,000 e- full well and 2.2 e- read noise
 # (the order FLIR's EMVA 1288 tables give for 3.45 um Pregius sensors; the camera's own EMVA sheet was not
 # at hand). The camera model is the paper's ("a FLIR FFY-U3-16S2C-S global shutter camera with a maximum
-# 1.6 MP resolution", Validation Datasets, ../shared/000_9dca4df558af4510.txt).
+# 1.6 MP resolution", Validation Datasets, in Job et al., "Radar Meets Vision: Robustifying Monocular Metric
+# Depth Prediction for Mobile Robotics", ETH Zurich ASL).
 FLIR_ISO = iso_table(10_000.0, 2.2, 100.0, (100, 200, 400, 800, 1600))
 # DJI Mini 2: 1/2.3" 12 MP CMOS (DJI's specifications; the paper: "a DJI Mini 2 MAV equipped with a 12 MP
 # RGB camera"), ISO 100-3200 for photos (DJI's specifications), JPEG. ASSUMPTIONS: 1.55 um pixels of about
