@@ -122,6 +122,28 @@ def test_undistorted_reconstruction_when_only_it_exists(tmp_path, terrain):
         assert_same_pose(shot.T_world_from_cam, T)
 
 
+def test_an_empty_images_folder_gives_way_to_the_undistorted_photos(tmp_path, terrain):
+    """A project whose images/ was emptied (ODM's --optimize-disk-space, or photos moved away) but whose
+    undistorted photos are there: the twin takes the undistorted reconstruction and its photos, not the
+    original with none."""
+    v, f, caster = terrain
+    poses = random_poses(12, 2)
+    names = write_project(tmp_path, B - [EAST, NORTH, 0.0], surface_points(v, f, 200, 5), poses)
+    (tmp_path / "images" / names[0]).unlink()  # images/ stays, empty
+    undistorted = tmp_path / "opensfm" / "undistorted"
+    (undistorted / "images").mkdir(parents=True)
+    (undistorted / "reconstruction.json").write_bytes((tmp_path / "opensfm" / "reconstruction.json").read_bytes())
+    for name in names:
+        (undistorted / "images" / f"{name}.tif").write_bytes(b"tif")
+    rec = read_poses(tmp_path, caster)
+    assert "undistorted" in rec.source, rec.source
+    assert [s.image for s in rec.shots] == [undistorted / "images" / f"{n}.tif" for n in names]
+    for shot, T in zip(rec.shots, poses):
+        assert_same_pose(shot.T_world_from_cam, T)
+    (tmp_path / "images" / names[1]).write_bytes(b"jpeg")  # with a photo in images/, the original wins again
+    assert "undistorted" not in read_poses(tmp_path, caster).source
+
+
 def test_current_odm_layout(tmp_path, terrain, capsys):
     """Current ODM: reconstruction.json already in the coords.txt frame, reconstruction.topocentric.json
     beside it. Without the transformation the written one is all there is; with it, the topocentric

@@ -60,10 +60,12 @@ def coords_offset(path: Path) -> np.ndarray:
 
 def reconstruction_file(d: Path) -> tuple[Path, Path]:
     """(reconstruction.json, images folder): the original one with the project's photos, or the
-    undistorted one with its undistorted images when only those exist."""
+    undistorted one with its undistorted images when only those exist (an ``images/`` folder that holds no
+    file, as ODM's ``--optimize-disk-space`` or a move leaves it, is no photos)."""
     original, undistorted = d / "opensfm" / "reconstruction.json", d / "opensfm" / "undistorted" / "reconstruction.json"
     photos = d / "images"
-    if original.is_file() and (photos.is_dir() or not undistorted.is_file()):
+    has_photos = photos.is_dir() and any(p.is_file() for p in photos.iterdir())
+    if original.is_file() and (has_photos or not undistorted.is_file()):
         return original, photos
     return undistorted, d / "opensfm" / "undistorted" / "images"
 
