@@ -232,6 +232,21 @@ def _add_render(sub: Any) -> None:
         "pixel); implies --texture-gsd",
     )
     p.add_argument(
+        "--refine-poses",
+        action="store_const",
+        const=True,
+        help="twins (--poses with photos): register each shot's render to its photo and render again from the "
+        "corrected pose, until they line up (docs/real-flights.md)",
+    )
+    p.add_argument(
+        "--refine-max",
+        type=float,
+        nargs=2,
+        metavar=("M", "DEG"),
+        help="with --refine-poses: a correction beyond M metres or DEG degrees keeps the SfM pose and flags the "
+        "shot (1 2)",
+    )
+    p.add_argument(
         "--workers",
         type=int,
         default=1,
@@ -415,8 +430,27 @@ def _twin_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
         f"{100 * s['valid_fraction']['mean']:.1f}% of the pixels on average "
         f"(min {100 * s['valid_fraction']['min']:.1f}%)",
         aligned,
+        *refinement_lines(s),
         *blur_lines(s, cfg),
     ]
+
+
+def refinement_lines(s: dict[str, Any]) -> list[str]:
+    """--refine-poses: the registration before and after, the corrections, the flagged shots."""
+    r = s.get("refinement")
+    if r is None:
+        return []
+    shift, ncc, moved = r["shift_median_px"], r["ncc_median"], r["correction_median"]
+    line = (
+        f"poses refined on {r['shots']} shots: sub-pixel shift median {shift['before']:.2f} px before, "
+        f"{shift['after']:.2f} px after; NCC median {ncc['before']:.3f} -> {ncc['after']:.3f}; corrections median "
+        f"{moved['m']:.3f} m, {moved['deg']:.3f} deg"
+    )
+    if not r["flagged"]:
+        return [line + "; none flagged"]
+    named = "; ".join(f"{i}: {why}" for i, why in list(zip(r["flagged"], r["flags"]))[:NAMED_SHOTS])
+    more = f" and {len(r['flagged']) - NAMED_SHOTS} more" if len(r["flagged"]) > NAMED_SHOTS else ""
+    return [line, f"{len(r['flagged'])} shots flagged, kept their SfM pose ({named}{more})"]
 
 
 def _stills_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:

@@ -20,6 +20,7 @@ from synthgen.geodesy import ALTITUDE_REFERENCES
 from synthgen.lidar import T_CAM_FROM_LIDAR, LidarModel
 from synthgen.lidar import load_model as load_lidar_model
 from synthgen.radar import T_CAM_FROM_RADAR, RadarModel, load_model
+from synthgen.refine import RefineSettings
 from synthgen.rigid import check_rigid
 from synthgen.yamlfile import read_yaml
 
@@ -129,6 +130,9 @@ class RenderConfig:
     # blur_ratio per sample; --max-blur R also rejects candidate poses whose ratio is above R.
     texture_gsd: bool = False
     max_blur: float | None = None
+    # Twins: each shot's pose registered to its photo (synthgen.refine); --refine-max M DEG bounds the correction.
+    refine_poses: bool = False
+    refine_max: tuple[float, float] | None = None
 
     def resolved(self) -> RenderConfig:
         """The same settings with the camera's defaults filled in (what the manifest records)."""
@@ -200,6 +204,10 @@ class RenderConfig:
         lidar_of(self)
         self._validate_blur()
         self._validate_sequence()
+        if RefineSettings.of(self.refine_poses, self.refine_max) is not None and not self.poses:
+            raise SynthgenError(
+                "--refine-poses registers a twin's shots to their photos: it needs --poses (a flight with photos)"
+            )
 
     def _validate_blur(self) -> None:
         if self.max_blur is not None and not (self.max_blur > 0 and np.isfinite(self.max_blur)):
@@ -338,6 +346,7 @@ class RenderConfig:
         d["imu_extrinsics"] = None if self.imu_extrinsics is None else list(self.imu_extrinsics)
         d["crs_offset"] = None if self.crs_offset is None else list(self.crs_offset)
         d["lidar_extrinsics"] = None if self.lidar_extrinsics is None else list(self.lidar_extrinsics)
+        d["refine_max"] = None if self.refine_max is None else list(self.refine_max)
         return d
 
     def dataset_settings(self) -> dict[str, Any]:
@@ -364,6 +373,12 @@ class RenderConfig:
                 d.pop(key)
         if not d["texture_gsd"]:  # datasets that do not record it keep the records they had before
             d.pop("texture_gsd")
+        refine = RefineSettings.of(self.refine_poses, self.refine_max)
+        d.pop("refine_max")
+        if refine is None:  # twins made without refinement keep their records
+            d.pop("refine_poses")
+        else:
+            d["refine_max"] = [refine.max_m, refine.max_deg]
         radar = radar_of(self)
         if radar is None:
             d.pop("radar")
@@ -395,6 +410,7 @@ TUPLE_SETTINGS = (
     "anchor",
     "camera_mount",
     "lidar_extrinsics",
+    "refine_max",
 )
 
 

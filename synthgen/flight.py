@@ -31,6 +31,7 @@ from synthgen.gsd import gsd_of
 from synthgen.mesh import Mesh
 from synthgen.raycast import RayCaster
 from synthgen.records import SimulatedCamera, SimulatedLidar, SimulatedRadar, frame_members, twin_meta
+from synthgen.refine import Refinement, RefineSettings, Round, next_pose
 from synthgen.render.session import Frame
 from synthgen.rolling import RollingShutter
 from synthgen.sfm import Placement, Reconstruction, Shot, read_poses
@@ -60,6 +61,7 @@ class ShotPose:
     sun_direction: np.ndarray
     shot: Shot
     intrinsics: Intrinsics  # the shot's own camera, at the job's size
+    refinement: Refinement | None = None  # --refine-poses: the rounds so far
 
 
 def read_flight(config: RenderConfig, mesh: Mesh, caster: RayCaster, report: bool = False) -> Reconstruction:
@@ -229,6 +231,9 @@ class FlightSource:
         self.lidar = SimulatedLidar.of(config)
         self.gsd = gsd_of(config, mesh, self.caster)  # None unless --texture-gsd
         self.rolling = RollingShutter.of(config)
+        self.refine = RefineSettings.of(config.refine_poses, config.refine_max)
+        self.refined: dict[int, Refinement] = {}  # a shot's finished refinement, until its frame is encoded
+        self._photos: dict[int, np.ndarray | None] = {}  # a refined shot's photo (8 bits), while it is refined
         el = math.radians(config.sun_elevation if config.sun_elevation is not None else SUN_ELEVATION_DEG)
         az = math.radians(config.sun_azimuth if config.sun_azimuth is not None else SUN_AZIMUTH_DEG)
         self.sun = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
@@ -245,7 +250,26 @@ class FlightSource:
             return None
         return self.rolling.still(pose.index, pose.T_local_from_cam, pose.intrinsics.height)
 
-    def redo(self, pose: ShotPose, frame: Frame) -> None:
+    def redo(self, pose: ShotPose, frame: Frame) -> ShotPose | None:
+        """With --refine-poses, the shot's next pose until its render lines up with its photo
+        (``synthgen.refine``); else None: every shot is rendered once, as it is."""
+        if self.refine is None:
+            return None
+        if pose.index not in self._photos:
+            path = photo_path(pose.shot, self.config)
+            self._photos[pose.index] = None if path is None else eight_bit(photo_member(path, pose.intrinsics)[2])
+        photo = self._photos[pose.index]
+        if photo is None:
+            return None
+        state = pose.refinement or Refinement(pose.T_local_from_cam)
+        if not state.final:
+            depth = surface_depth(frame.depth)
+            this = Round(pose.T_local_from_cam, align(photo, frame.rgb, depth > 0))
+            state, T_next = next_pose(state, this, photo, frame.rgb, depth, pose.intrinsics, self.refine)
+            if T_next is not None:
+                return dataclasses.replace(pose, attempt=pose.attempt + 1, T_local_from_cam=T_next, refinement=state)
+        self.refined[pose.index] = state
+        del self._photos[pose.index]
         return None
 
     def units(self, indices: range) -> Iterator[range]:
@@ -257,6 +281,8 @@ class FlightSource:
         path, intr = photo_path(pose.shot, self.config), pose.intrinsics
         lidar = None if self.lidar is None else self.lidar.still(self.caster, pose.T_local_from_cam, pose.index)
         gsd = {} if self.gsd is None else self.gsd.of_view(pose.T_local_from_cam, intr).as_dict()
+        refinement = self.refined.pop(pose.index, None)
+        refined = {} if refinement is None else refinement.record(self.offset)
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
             depth = surface_depth(frame.depth)
@@ -270,6 +296,6 @@ class FlightSource:
             meta = twin_meta(
                 pose.index, pose.shot.name, pose.T_local_from_cam, intr, depth, self.offset, altitude, alignment
             )
-            return {pose.index: {**members, **encoded({"json": {**meta, **extra, **gsd}})}}
+            return {pose.index: {**members, **encoded({"json": {**meta, **extra, **gsd, **refined}})}}
 
         return encode

@@ -333,4 +333,34 @@ def twin_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
             "misregistered": [m["index"] for m in off],
             "misregistered_photos": [m["photo"] for m in off],
         },
+        **refinement_distribution(metas),
+    }
+
+
+def refinement_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
+    """--refine-poses: the shots' registration before and after, their corrections and the flagged ones
+    (nothing for a twin rendered without it, whose manifest stays as it was)."""
+    refined = [m for m in metas if "refinement" in m]
+    if not refined:
+        return {}
+
+    def median(key: str, sub: str | None = None) -> float:
+        values = [m["refinement"][key] if sub is None else m["refinement"][key][sub] for m in refined]
+        if sub == "subpixel_shift_px":
+            values = [float(np.hypot(*v)) for v in values]
+        return float(np.median(values))
+
+    flagged = sorted((m for m in refined if m["refinement"]["flag"]), key=lambda m: m["index"])
+    return {
+        "refinement": {
+            "shots": len(refined),
+            "shift_median_px": {
+                "before": median("before", "subpixel_shift_px"),
+                "after": median("after", "subpixel_shift_px"),
+            },
+            "ncc_median": {"before": median("before", "ncc"), "after": median("after", "ncc")},
+            "correction_median": {"m": median("correction_m"), "deg": median("correction_deg")},
+            "flagged": [m["index"] for m in flagged],
+            "flags": [m["refinement"]["flag"] for m in flagged],
+        }
     }

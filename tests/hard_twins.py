@@ -169,9 +169,12 @@ POSE_HEADER = [
 ]  # fmt: skip
 
 
-def write_poses_csv(path: Path, names: list[str], poses: list[np.ndarray], lens: dict) -> Path:
+def write_poses_csv(
+    path: Path, names: list[str], poses: list[np.ndarray], lens: dict, size: tuple[int, int, float] = (W, H, FOCAL_PX)
+) -> Path:
+    w, h, f = size
     rows = [
-        [name, W, H, FOCAL_PX, FOCAL_PX, (W - 1) / 2, (H - 1) / 2, *map(repr, T.ravel().tolist()),
+        [name, w, h, f, f, (w - 1) / 2, (h - 1) / 2, *map(repr, T.ravel().tolist()),
          lens["model"], " ".join(map(repr, lens["coeffs"]))]
         for name, T in zip(names, poses)
     ]  # fmt: skip
@@ -192,12 +195,15 @@ class HardTwin:
     lens: dict
 
 
-def make_hard_twin(folder: Path, n: int, lens: str = "pinhole", seed: int = 0) -> HardTwin:
-    """A flight of ``n`` shots: photos at the true poses through CAMERA, the SfM poses off by known errors."""
+def make_hard_twin(
+    folder: Path, n: int, lens: str = "pinhole", seed: int = 0, size: tuple[int, int, float] = (W, H, FOCAL_PX)
+) -> HardTwin:
+    """A flight of ``n`` shots: photos at the true poses through CAMERA, the SfM poses off by known errors;
+    ``size``: width, height and focal length of the camera (pixels)."""
     fine, coarse = write_sites(folder / "site")
     names = [f"IMG_{i:04d}.png" for i in range(n)]
     T_true = true_poses(n, seed)
-    truth_csv = write_poses_csv(folder / "true.csv", names, T_true, LENSES[lens])
+    truth_csv = write_poses_csv(folder / "true.csv", names, T_true, LENSES[lens], size)
     camera = folder / "camera.yaml"
     camera.write_text(yaml.safe_dump(CAMERA))
     shots = folder / "photos_render"
@@ -213,7 +219,7 @@ def make_hard_twin(folder: Path, n: int, lens: str = "pinhole", seed: int = 0) -
     rng = np.random.default_rng([seed, 1])
     moved = [perturbed(T, rng) for T in T_true]
     T_sfm = [m[0] for m in moved]
-    sfm_csv = write_poses_csv(folder / "sfm.csv", names, T_sfm, LENSES[lens])
+    sfm_csv = write_poses_csv(folder / "sfm.csv", names, T_sfm, LENSES[lens], size)
     return HardTwin(coarse, sfm_csv, images, names, T_true, T_sfm, [(m[1], m[2]) for m in moved], LENSES[lens])
 
 
