@@ -22,10 +22,10 @@ current pose:
 
 Rounds repeat, each rendered from the last estimate, until an estimate moves the pose by less than
 CONVERGED_M and CONVERGED_DEG (``rounds`` estimates at most); the last round is kept unless an earlier
-one lined up with the photo better by more than ``target_px`` (``alignment.align``'s sub-pixel shift). A correction beyond ``max_m`` /
-``max_deg``, or one with fewer than ``min_inliers`` inliers, keeps the SfM pose and flags the shot with
-the reason. Everything here is a function of the photo and the renders, so the result does not depend on
-the number of workers.
+one lined up with the photo better by more than ``target_px`` (``alignment.align``'s sub-pixel shift).
+A correction beyond ``max_m`` / ``max_deg``, or one with fewer than ``min_inliers`` inliers, keeps the
+SfM pose and flags the shot with the reason. Everything here is a function of the photo and the renders,
+so the result does not depend on the number of workers.
 """
 
 from __future__ import annotations
