@@ -151,7 +151,12 @@ def _add_render(sub: Any) -> None:
         "TUM / timed poses CSV file",
     )
     s.add_argument("--sequences", type=int, metavar="S", help="how many sequences (1)")
-    s.add_argument("--frames", type=int, metavar="K", help="frames per sequence (at least 2)")
+    s.add_argument(
+        "--frames",
+        type=int,
+        metavar="K",
+        help="frames per sequence (at least 2); a replay (--trajectory FILE) without it renders its span at --rate",
+    )
     s.add_argument("--rate", type=float, metavar="HZ", help="frames per second (20)")
     s.add_argument("--max-speed", type=float, metavar="MPS", help="random flights: top speed, m/s (10)")
     s.add_argument("--max-accel", type=float, metavar="MPS2", help="top acceleration, m/s^2 (3)")
@@ -197,6 +202,20 @@ def _add_render(sub: Any) -> None:
         "--at",
         choices=["rate", "captures"],
         help="frames at --rate (default) or at the camera's logged instants (PX4 camera_capture)",
+    )
+    g.add_argument(
+        "--span",
+        type=float,
+        nargs=2,
+        metavar=("T0", "T1"),
+        help="replay this window of the file's time, s on its own clock (as the frames' t) (default without "
+        "--frames: a PX4 log's airborne span, vehicle_land_detected; a bag's or pose file's whole span)",
+    )
+    g.add_argument(
+        "--strict",
+        action="store_const",
+        const=True,
+        help="refuse a replay whose frames see past the mesh (default: render them, depth 0 where no surface is)",
     )
     p.add_argument("--samples", type=int, metavar="SPP", help="Cycles samples per pixel (1)")
     p.add_argument("--shading", choices=["baked", "lit"], help="baked: texture as emission (default); lit: sun")
@@ -454,7 +473,7 @@ def blur_lines(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
 def _sequence_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
     from synthgen.sequence import sequence_report
 
-    return [*sequence_report(s), *blur_lines(s, cfg)]
+    return [*sequence_report(s, cfg), *blur_lines(s, cfg)]
 
 
 # By the kind of the dataset's pose source: what its frame time is per, and the summary's lines after

@@ -57,6 +57,9 @@ SEQUENCE_SETTINGS = (
 # (--altitude-offset, --crs and --crs-offset are PLACEMENT_SETTINGS, shared with photo folders.)
 LOG_SETTINGS = ("topic", "frame", "imu_topic", "anchor", "camera_mount", "at")
 AT_CHOICES = ("rate", "captures")
+# What only a replay (--trajectory FILE: a flight log or a pose file) uses: left out of the record while
+# unset (``span`` None, ``strict`` False), so that the records of jobs made before they existed stay as they were.
+REPLAY_SETTINGS = ("span", "strict")
 
 # How a photo folder's GPS lands on the mesh: left out of a record while unset.
 PLACEMENT_SETTINGS = ("crs", "crs_offset", "altitude_reference", "altitude_offset")
@@ -123,6 +126,11 @@ class RenderConfig:
     anchor: tuple[float, ...] | None = None  # X Y [H]: the log's start at (X, Y), H above the surface
     camera_mount: tuple[float, ...] | None = None  # roll pitch yaw deg, or T_body_from_cam (16); None: nadir
     at: str | None = None  # rate (default: frames at --rate) | captures (the camera's logged instants)
+    # A replay (--trajectory FILE): the window of the file's time to render (T0, T1 in its own clock; None: with
+    # --frames, from its first pose; without, its airborne span), and whether a frame that sees past the
+    # mesh refuses the job (strict) or is rendered with depth 0 there (the default: a replay is a record).
+    span: tuple[float, ...] | None = None
+    strict: bool = False
     lidar: str | None = None  # a LiDAR preset, Ouster metadata .json or model .yaml: a scan stored with every sample
     lidar_extrinsics: tuple[float, ...] | None = None  # T_cam_from_lidar, 16 numbers row-major; None: the default mount
     # The texture's resolution against the camera's (synthgen.gsd): record texture_gsd_m, pixel_gsd_m and
@@ -264,6 +272,7 @@ class RenderConfig:
             ]
             if asked:
                 raise SynthgenError(f"{', '.join(asked)} needs a sequence: give --trajectory KIND --frames K")
+            self._validate_replay()
             return
         if self.poses:
             raise SynthgenError("--trajectory and --poses are two pose sources: give one")
@@ -273,11 +282,13 @@ class RenderConfig:
                 f"flight log (ULog, ROS bag, MCAP), got {self.trajectory!r} (no such file)"
             )
         self._validate_log()
+        self._validate_replay()
         if self.sequences < 1:
             raise SynthgenError(f"--sequences must be at least 1, got {self.sequences}")
-        if self.frames < 2:
+        replay = self.trajectory not in TRAJECTORIES
+        if self.frames < 2 and not (replay and self.frames == 0):  # a replay without --frames: its span's
             raise SynthgenError(f"--frames must be at least 2 frames per sequence, got {self.frames}")
-        if self.n != self.sequences * self.frames:
+        if self.frames and self.n != self.sequences * self.frames:
             raise SynthgenError(
                 f"n = {self.n}, but a sequence job renders sequences x frames = {self.sequences} x {self.frames} "
                 f"= {self.sequences * self.frames} samples"
@@ -309,6 +320,31 @@ class RenderConfig:
         if self.imu is None and (self.imu_extrinsics is not None or self.imu_noise is not None):
             raise SynthgenError("--imu-extrinsics and --imu-noise need --imu HZ")
 
+    def _validate_replay(self) -> None:
+        """--span and --strict: for a replay only, the span two times in order."""
+        given = [f"--{k}" for k in REPLAY_SETTINGS if getattr(self, k) not in (None, False)]
+        if given and self.trajectory is None:
+            raise SynthgenError(
+                f"{', '.join(given)}: for a replay, given as --trajectory FILE (a flight log or pose file)"
+            )
+        if given and self.trajectory in TRAJECTORIES:
+            raise SynthgenError(
+                f"{', '.join(given)}: for a replay (--trajectory FILE); a planned flight ({self.trajectory}) "
+                "keeps every frame inside the mesh"
+            )
+        if self.span is not None and not (
+            isinstance(self.span, (tuple, list))
+            and len(self.span) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in self.span)
+            and np.isfinite(np.asarray(self.span, dtype=float)).all()
+            and self.span[0] < self.span[1]
+        ):
+            raise SynthgenError(
+                f"--span takes T0 T1, two times of the log's clock in seconds with T0 < T1, got {self.span!r}"
+            )
+        if not isinstance(self.strict, bool):
+            raise SynthgenError(f"strict must be true or false, got {self.strict!r}")
+
     def _validate_log(self) -> None:
         given = [f"--{k.replace('_', '-')}" for k in LOG_SETTINGS if getattr(self, k) is not None]
         if given and self.trajectory in TRAJECTORIES:
@@ -325,7 +361,7 @@ class RenderConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        for key in ("anchor", "camera_mount"):
+        for key in ("anchor", "camera_mount", "span"):
             d[key] = None if d[key] is None else list(d[key])
         d["altitude"] = list(self.altitude)
         d["distortion"] = list(self.distortion)
@@ -355,9 +391,11 @@ class RenderConfig:
             d.pop(key)
         for key in SEQUENCE_SETTINGS if self.trajectory is None else ("yaw",):  # a flight takes any heading
             d.pop(key)
-        for key in (*PLACEMENT_SETTINGS, *LOG_SETTINGS, "max_blur"):
+        for key in (*PLACEMENT_SETTINGS, *LOG_SETTINGS, "max_blur", "span"):
             if d.get(key) is None:
                 d.pop(key)
+        if not d.get("strict"):  # the default: jobs made before --strict existed keep their records
+            d.pop("strict")
         if not d["texture_gsd"]:  # datasets that do not record it keep the records they had before
             d.pop("texture_gsd")
         radar = radar_of(self)
@@ -391,6 +429,7 @@ TUPLE_SETTINGS = (
     "anchor",
     "camera_mount",
     "lidar_extrinsics",
+    "span",
 )
 
 
@@ -506,6 +545,11 @@ def make_config(settings: dict[str, Any]) -> RenderConfig:
         settings = {"n": 0, **settings}
     if settings.get("trajectory"):
         count = int(settings.get("sequences") or 1) * int(settings.get("frames") or 0)
+        if settings.get("n") is not None and not settings.get("frames") and settings["trajectory"] not in TRAJECTORIES:
+            raise SynthgenError(
+                f"--n {settings['n']} with --trajectory FILE: without --frames a replay renders its span at --rate "
+                "(--sequences S: in S equal parts); leave --n out, or give --frames K"
+            )
         if settings.get("n") not in (None, count):
             raise SynthgenError(
                 f"--n {settings['n']} with --trajectory: a sequence job renders --sequences x "

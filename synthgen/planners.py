@@ -20,6 +20,7 @@ times are the file's own); the trajectory is defined over at least [times_s[0], 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,8 +34,10 @@ from scipy.spatial.transform import Rotation
 from synthgen.camera import Intrinsics, rays_through
 from synthgen.config import RenderConfig
 from synthgen.errors import SynthgenError
+from synthgen.logs.flight import airborne_spans
 from synthgen.logs.place import check_over_mesh
-from synthgen.logs.replay import LogOptions, capture_frames, is_log, replay
+from synthgen.logs.read import read_flight
+from synthgen.logs.replay import LogOptions, capture_frames, captures_inside, is_log, replay
 from synthgen.raycast import RayCaster
 from synthgen.trajectory import (
     Accept,
@@ -960,16 +963,84 @@ def read_timed_poses(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 class PoseFile:
     """Poses from ``path`` (TUM or timed CSV, in the mesh's world coordinates; ``offset_m`` the mesh's
     offset, world = local + offset). Sequence s holds frames k = 0 .. frames - 1 at
-    t_first + (s frames + k) / rate_hz: consecutive windows of the file."""
+    t_first + (s frames + k) / rate_hz: consecutive windows of the file, t_first its first pose's time or,
+    with ``span_s``, the span's start (the frames must then lie inside the span).
+
+    A replay is a record of what was flown: a frame that sees past the mesh is kept (rendered with depth 0
+    where no surface is) and counted in the plan's ``frames_past_mesh``; ``strict`` refuses it instead."""
 
     path: str
     frames: int
     rate_hz: float
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     log: LogOptions = LogOptions()  # a flight log's options (``synthgen.logs.replay``)
+    span_s: tuple[float, float] | None = None  # (T0, T1) on the file's clock; None: from its first pose
+    strict: bool = False
 
     def validate(self) -> None:
         check_sequence_timing(self.frames, self.rate_hz)
+
+
+SPAN_TOL_S = 1e-9
+AIRBORNE = "the airborne span: PX4 vehicle_land_detected"
+
+
+@dataclass(frozen=True)
+class ReplaySpan:
+    """The window of a pose file or log a replay renders, and why: ``--span``, a ULog's airborne span (its
+    land detector's ``landed`` false), or the whole file. ``logged_s``: the span of its poses; ``captures``:
+    the camera's logged instants inside the window (``--at captures``; None otherwise)."""
+
+    t0_s: float
+    t1_s: float
+    why: str
+    logged_s: tuple[float, float]
+    captures: int | None = None
+
+    def frames(self, rate_hz: float) -> int:
+        """Frames at exact 1/rate steps from the window's start that lie inside it: floor((t1 - t0) rate) + 1
+        (a step within 1e-9 of the end counts as inside)."""
+        return math.floor((self.t1_s - self.t0_s) * rate_hz + 1e-9) + 1
+
+    def record(self) -> dict[str, Any]:
+        return {"t_s": [self.t0_s, self.t1_s], "from": self.why, "logged_s": list(self.logged_s)}
+
+
+def replay_span(path: str, log: LogOptions, span_s: tuple[float, float] | None = None) -> ReplaySpan:
+    """The window a replay of ``path`` renders: ``span_s`` (``--span``, inside the poses), else a ULog's
+    airborne span (the longest, where it took off more than once), else the file's whole span."""
+    captures = None
+    if is_log(path):
+        flight = read_flight(path, log.topic, log.frame, log.imu_topic, log.camera_mount is None)
+        times = flight.times_s
+    else:
+        flight, times = None, read_timed_poses(path)[0]
+    lo, hi = float(times[0]), float(times[-1])
+    what = f"{path}'s poses span {lo:.3f}-{hi:.3f} s (the log's own clock, as the frames' t)"
+    if span_s is not None:
+        t0, t1 = float(span_s[0]), float(span_s[1])
+        if t0 < lo - SPAN_TOL_S or t1 > hi + SPAN_TOL_S:
+            raise SynthgenError(f"--span {t0:g} {t1:g} is not inside the logged poses: {what}")
+        why = "--span"
+    elif flight is not None and flight.landed is not None:
+        spans = airborne_spans(flight)
+        if not spans:
+            raise SynthgenError(
+                f"{path}: its vehicle_land_detected never says airborne (landed false) while poses are logged; "
+                f"{what}: give --span T0 T1, or --frames K to replay from the first pose"
+            )
+        t0, t1 = max(spans, key=lambda ab: ab[1] - ab[0])
+        why = AIRBORNE if len(spans) == 1 else f"{AIRBORNE}, the longest of its {len(spans)} flights"
+    else:
+        t0, t1 = lo, hi
+        why = (
+            "the whole file"
+            if flight is None
+            else "the whole log" + (": no vehicle_land_detected" if flight.source == "ulog" else "")
+        )
+    if log.at == "captures" and flight is not None:
+        captures = len(captures_inside(path, flight, (t0, t1)))
+    return ReplaySpan(t0, t1, why, (lo, hi), captures)
 
 
 def plan_file(
@@ -990,7 +1061,7 @@ def plan_file(
         rep = replay(s.path, s.log, surface, bounds)
         times, T_world, info = rep.times_s, rep.T_world_from_cam, rep.info
         if s.log.at == "captures":
-            captures = capture_frames(s.path, rep.flight, s.frames, sequence)
+            captures = capture_frames(s.path, rep.flight, s.frames, sequence, s.span_s)
     else:
         if s.log.given():
             raise SynthgenError(
@@ -999,12 +1070,26 @@ def plan_file(
             )
         times, T_world = read_timed_poses(s.path)
     traj = Trajectory.through_poses(times, local_from_world(T_world, offset))
+    span = None
+    if s.span_s is not None:  # the window replayed, and why (recorded only where one is: older jobs keep theirs)
+        span = replay_span(s.path, s.log, s.span_s)
+        default = replay_span(s.path, s.log)
+        if abs(default.t0_s - span.t0_s) <= SPAN_TOL_S and abs(default.t1_s - span.t1_s) <= SPAN_TOL_S:
+            span = dataclasses.replace(span, why=default.why)
+        info = {**info, "span": span.record()}
+    start, end = (float(times[0]), float(times[-1])) if span is None else (span.t0_s, span.t1_s)
     if captures is not None:
         frames = captures
     else:
-        t0 = float(times[0]) + sequence * s.frames / s.rate_hz
+        t0 = start + sequence * s.frames / s.rate_hz
         frames = frame_times_s(s.frames, s.rate_hz, t0)
-    if frames[-1] > times[-1] + 1e-9:
+    if frames[-1] > end + SPAN_TOL_S:
+        if span is not None:
+            raise SynthgenError(
+                f"the replayed span of {s.path}, {start:.3f}-{end:.3f} s ({span.why}), holds "
+                f"{span.frames(s.rate_hz)} frames at {s.rate_hz:g} Hz; sequence {sequence} of {s.frames} frames "
+                f"needs {frames[-1] - start:.2f} s of it"
+            )
         raise SynthgenError(
             f"pose file {s.path} spans {times[-1] - times[0]:.2f} s; sequence {sequence} of {s.frames} "
             f"frames at {s.rate_hz:g} Hz needs {frames[-1] - times[0]:.2f} s of it"
@@ -1015,11 +1100,13 @@ def plan_file(
         check_over_mesh(s.path, frames, world_from_local(plan.poses(), offset), surface, bounds)
     if accept is not None:
         bad = [i for i, Ti in enumerate(plan.poses()) if not accept(Ti)]
-        if bad:
+        if bad and s.strict:
             raise SynthgenError(
                 f"pose file {s.path}: {len(bad)} of {len(frames)} frames of sequence {sequence} see "
                 f"past the mesh (the first at t = {frames[bad[0]]:.3f} s)"
             )
+        if bad:  # a record of what was flown: rendered with depth 0 where no surface is, and counted
+            plan.info["frames_past_mesh"] = {"count": len(bad), "frames": bad, "t_s": [float(frames[i]) for i in bad]}
     return plan
 
 

@@ -15,7 +15,7 @@ from synthgen.config import TRAJECTORIES, RenderConfig
 from synthgen.mesh import Mesh
 from synthgen.pose_search import PoseSearch
 from synthgen.render.session import Frame, View
-from synthgen.sequence import SequenceSource
+from synthgen.sequence import SequenceSource, replay_configured
 
 P = TypeVar("P", bound=View)
 
@@ -45,16 +45,18 @@ class PoseSource(Protocol[P]):
 
 
 def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
-    """The job's settings completed by its source (a flight's camera and shot count)."""
+    """The job's settings completed by its source (a flight's camera and shot count, a replay's frames)."""
     if config.poses:
         return flight.configured(config, mesh)
     if config.trajectory and config.trajectory not in TRAJECTORIES:
-        # A pose file or flight log: plan every sequence now, so that a bad file (a missing topic, times
-        # running backwards, a flight off the mesh) is one line before anything is written.
+        # A pose file or flight log: without --frames, its span's frames at --rate; then plan every sequence
+        # now, so that a bad file (a missing topic, times running backwards, a flight off the mesh) is one
+        # line before anything is written.
+        config = replay_configured(config)
         source = SequenceSource.for_mesh(config, mesh)
         for s in range(config.sequences):
             source.plan(s)
-    return config  # a sequence's n: config.make_config
+    return config  # a planned sequence's n: config.make_config; a replay's: replay_configured
 
 
 def pose_source(config: RenderConfig, mesh: Mesh) -> PoseSource[Any]:

@@ -53,7 +53,7 @@ from synthgen.progress import Progress
 from synthgen.raycast import RayCaster
 from synthgen.records import Rejections, twin_distribution
 from synthgen.render.session import View
-from synthgen.sequence import SequenceSource
+from synthgen.sequence import SequenceSource, past_mesh_words, replay_line
 from synthgen.train.radar import project_radar, synthetic_radar
 
 DPI = 100
@@ -943,6 +943,11 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         "times_s": times,  # per sequence, K: the frames' times
         "panels": panels,
         "imu_check": source.plan(0)[0].info.get("imu_check"),  # a flight log's: its IMU against the replay
+        "replay": source.plan(0)[0].info.get("span"),  # a replay's window and why (None: --frames from its start)
+        "frames_past_mesh": sum(
+            source.plan(s)[0].info.get("frames_past_mesh", {}).get("count", 0) for s in range(config.sequences)
+        ),
+        "config": {"rate": config.rate, "at": config.at},
     }
 
 
@@ -955,6 +960,16 @@ def format_dry_run_sequence(result: dict[str, Any]) -> str:
         f"from {result['attempts']} candidates, {result['replanned_segments']} segments planned again"
         + (f" ({why})" if why else "")
         + f"; {alt_words}speed up to {result['speed_max_mps']:.1f} m/s; wrote {result['png']}"
+        + (
+            "\n" + replay_line(result["replay"], result["config"], result["sequences"], result["num_samples"])
+            if result.get("replay")
+            else ""
+        )
+        + (
+            f"\n{past_mesh_words(result['frames_past_mesh'], True, planned=True)}"
+            if result.get("frames_past_mesh")
+            else ""
+        )
         + ("".join("\n" + line for line in imu_check_lines(result["imu_check"])) if result.get("imu_check") else "")
     )
 

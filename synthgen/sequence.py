@@ -16,6 +16,7 @@ them, counted in ``stats.frames_with_holes``), and the flow mask says so.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from synthgen.camera import Intrinsics
-from synthgen.config import RenderConfig, intrinsics_of
+from synthgen.config import TRAJECTORIES, RenderConfig, intrinsics_of
 from synthgen.dataset.members import encoded
 from synthgen.errors import SynthgenError
 from synthgen.flow import forward_flow
@@ -35,8 +36,17 @@ from synthgen.imu import ImuNoise, add_imu_noise, imu_rng, imu_samples, read_imu
 from synthgen.logs.imu_check import imu_check_lines
 from synthgen.logs.replay import LogOptions, is_log
 from synthgen.mesh import Mesh
-from synthgen.motion import along_trajectory
-from synthgen.planners import PLANNERS, FlightPlan, OrbitFlight, PoseFile, RandomFlight, SurveyFlight, mesh_only
+from synthgen.motion import T_from_cam_extrapolated, along_trajectory
+from synthgen.planners import (
+    PLANNERS,
+    FlightPlan,
+    OrbitFlight,
+    PoseFile,
+    RandomFlight,
+    SurveyFlight,
+    mesh_only,
+    replay_span,
+)
 from synthgen.pose_search import pose_check_mesh
 from synthgen.poses import sun_vector
 from synthgen.raycast import RayCaster
@@ -160,7 +170,36 @@ def planner_settings(config: RenderConfig, intr: Intrinsics, mesh: Mesh) -> Any:
         at=config.at,
         altitude_offset_m=config.altitude_offset or 0.0,
     )
-    return PoseFile(kind, config.frames, config.rate, offset_m=(ox, oy, oz), log=log)
+    span = None if config.span is None else (float(config.span[0]), float(config.span[1]))
+    return PoseFile(kind, config.frames, config.rate, offset_m=(ox, oy, oz), log=log, span_s=span, strict=config.strict)
+
+
+def replay_configured(config: RenderConfig) -> RenderConfig:
+    """A replay's settings without ``--frames``: its span (``--span``, else the airborne span of a ULog with a
+    land detector, else the whole file) at ``--rate``, in ``--sequences`` equal parts. The span's frames lie
+    at exact 1/rate steps from its start, floor((t1 - t0) rate) + 1 of them; sequence s takes K = that // S
+    of them from frame sK (the last few, fewer than S, are left out). With ``--at captures``, the captures
+    inside the span, K = their count // S. The span and K go into the settings (and so the record)."""
+    assert config.trajectory is not None
+    if config.frames:  # --frames K: as given (from the file's first pose, or from --span's start)
+        return config
+    log = LogOptions(
+        topic=config.topic, frame=config.frame, imu_topic=config.imu_topic, camera_mount=config.camera_mount
+    )
+    if config.at == "captures":
+        log = dataclasses.replace(log, at="captures")
+    given = None if config.span is None else (float(config.span[0]), float(config.span[1]))
+    span = replay_span(config.trajectory, log, given)
+    total = span.captures if span.captures is not None else span.frames(config.rate)
+    K = total // config.sequences
+    if K < 2:
+        what = "camera captures" if span.captures is not None else f"frames at {config.rate:g} Hz"
+        raise SynthgenError(
+            f"the replayed span of {config.trajectory}, {span.t0_s:.3f}-{span.t1_s:.3f} s ({span.why}), holds "
+            f"{total} {what}: too few for {config.sequences} sequence(s) of at least 2 frames (give fewer "
+            "--sequences, a higher --rate or a longer --span)"
+        )
+    return dataclasses.replace(config, frames=K, n=config.sequences * K, span=(span.t0_s, span.t1_s))
 
 
 def planner_kind(config: RenderConfig) -> str:
@@ -308,13 +347,8 @@ class SequenceSource:
     def _frame(self, pose: FramePose, plan: FlightPlan, imu: np.ndarray | None, frame: Frame) -> _Held:
         depth = surface_depth(frame.depth)
         lidar = None
-        if self.lidar is not None:  # swept: each column from the pose at its time (held at the plan's ends)
-            trajectory = plan.trajectory
-
-            def T_local_from_cam_at(t: np.ndarray) -> np.ndarray:
-                return trajectory.T_from_cam(np.clip(t, trajectory.t_start_s, trajectory.t_end_s))
-
-            lidar = self.lidar.swept(self.caster, T_local_from_cam_at, pose.t_s)
+        if self.lidar is not None:  # swept: each column from the pose at its time (carried on past the plan's ends)
+            lidar = self.lidar.swept(self.caster, lidar_poses(plan), pose.t_s)
         motion = None  # motion blur: the trajectory around the frame's instant
         if self.camera is not None and self.camera.effects.moves:
             motion = along_trajectory(plan.trajectory, pose.t_s)
@@ -358,6 +392,13 @@ class SequenceSource:
         return {**held.members, **encoded({"json": held.meta})}
 
 
+def lidar_poses(plan: FlightPlan) -> Callable[[np.ndarray], np.ndarray]:
+    """A swept LiDAR's pose at absolute times: the trajectory's, and past its ends the end's pose moving on at
+    the end's velocity and angular velocity (``T_from_cam_extrapolated``, as the camera's exposure does)."""
+    trajectory = plan.trajectory
+    return lambda t: T_from_cam_extrapolated(trajectory, t)
+
+
 def sequence_record(config: RenderConfig) -> dict[str, Any]:
     """What the manifest says of a sequence job."""
     imu = ImuSettings.of(config)
@@ -394,9 +435,13 @@ def sequence_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
         for why, count in p["rejected"].items():
             rejected[why] = rejected.get(why, 0) + count
     checks = [p["imu_check"] for p in plans if p.get("imu_check")]
+    spans = [p["span"] for p in plans if p.get("span")]
+    past = [p["frames_past_mesh"]["count"] for p in plans if p.get("frames_past_mesh")]
     return {
         **gsd_distribution(metas),
         **({"imu_check": checks[0]} if checks else {}),  # the whole log's: one for every sequence
+        **({"replay": spans[0]} if spans else {}),  # the window replayed (one for every sequence)
+        **({"frames_past_mesh": sum(past)} if past else {}),  # what the replay's pose check found
         "sequences": len({m["sequence"] for m in metas}),
         "frames": len(metas),
         "frames_with_holes": sum(1 for m in metas if m["valid_fraction"] < 1.0),
@@ -411,14 +456,42 @@ def sequence_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def sequence_report(stats: dict[str, Any]) -> list[str]:
-    """The job summary's lines for a sequence dataset."""
+def replay_line(span: dict[str, Any], cfg: dict[str, Any], sequences: int, frames: int) -> str:
+    """Which window of the file a replay rendered, and why: the summary's and the dry run's line."""
+    (t0, t1), (lo, hi) = span["t_s"], span["logged_s"]
+    at = "at its camera's captures" if cfg.get("at") == "captures" else f"at {cfg['rate']:g} Hz"
+    parts = f"{sequences} sequences of {frames // max(sequences, 1)} frames" if sequences > 1 else f"{frames} frames"
+    return f"replayed {t0:.2f}-{t1:.2f} s of the log ({span['from']}; its poses span {lo:.2f}-{hi:.2f} s) {at}, {parts}"
+
+
+def past_mesh_words(count: int, replay: bool, planned: bool = False) -> str:
+    """A sequence's frames that see past the mesh, in words (a replay renders them; --strict refuses);
+    ``planned``: as the dry run's pose check found them (before rendering)."""
+    if planned:
+        return (
+            f"{count} frame(s) see past the mesh by the pose check: rendered as flown, with depth 0 where no surface "
+            "is (--strict refuses them)"
+        )
+    why = (
+        ": a replay renders what was flown (valid_fraction in their JSON says how much has depth; --strict "
+        "refuses them)"
+        if replay
+        else ""
+    )
+    return f"{count} frames see past the mesh somewhere (depth 0 there, flow mask 3){why}"
+
+
+def sequence_report(stats: dict[str, Any], cfg: dict[str, Any] | None = None) -> list[str]:
+    """The job summary's lines for a sequence dataset (``cfg``: the manifest's settings)."""
     alt, speed, nadir, plans = stats["altitude_m"], stats["speed_mps"], stats["off_nadir_deg"], stats["plans"]
+    cfg = cfg or {}
     lines = [
         f"{stats['sequences']} sequences, {stats['frames']} frames; planned in {plans['attempts']} candidates, "
         f"{plans['replanned_segments']} segments planned again"
         + (f" ({', '.join(f'{n} {why}' for why, n in sorted(plans['rejected'].items()))})" if plans["rejected"] else "")
     ]
+    if stats.get("replay") and "rate" in cfg:
+        lines.append(replay_line(stats["replay"], cfg, stats["sequences"], stats["frames"]))
     if alt is not None:
         lines.append(
             f"altitude above ground [m]: mean {alt['mean']:.1f}, min {alt['min']:.1f}, max {alt['max']:.1f}; "
@@ -426,7 +499,8 @@ def sequence_report(stats: dict[str, Any]) -> list[str]:
             f"{nadir['max']:.1f}"
         )
     if stats["frames_with_holes"]:
-        lines.append(f"{stats['frames_with_holes']} frames see past the mesh somewhere (depth 0 there, flow mask 3)")
+        replay = cfg.get("trajectory") not in (None, *TRAJECTORIES)
+        lines.append(past_mesh_words(stats["frames_with_holes"], replay))
     if stats.get("imu_check"):
         lines += imu_check_lines(stats["imu_check"])
     return lines

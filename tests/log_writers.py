@@ -179,7 +179,50 @@ GIMBAL_STATUS = [
     ("float", "delta_yaw"),
     ("uint8_t", "gimbal_device_id"),
 ]
+# PX4's VehicleLandDetected.msg (a subset of its fields)
+LAND_DETECTED = [
+    ("uint64_t", "timestamp"),
+    ("bool", "freefall"),
+    ("bool", "ground_contact"),
+    ("bool", "maybe_landed"),
+    ("bool", "landed"),
+]
 REF = (47.3977, 8.5456, 488.0)
+
+
+@dataclass(frozen=True)
+class TakeOffFlight(AnalyticFlight):
+    """A flight as a real log holds it: standing on the ground (height 0, level) until ``climb_s[0]``, then a
+    climb to ``height_m`` (a quintic smoothstep over ``climb_s``) drifting north at ``drift_mps``, heading
+    ``yaw`` throughout; and a brief attitude swing: the roll rising to ``swing_deg`` and back as a raised cosine
+    over ``swing_s`` (start, end). Positions and attitudes in closed form (NED/FRD; no IMU)."""
+
+    up: float = -1.0
+    height_m: float = 30.0
+    climb_s: tuple[float, float] = (1.0, 3.0)
+    drift_mps: float = 2.0
+    yaw: float = 0.3
+    swing_deg: float = 98.0
+    swing_s: tuple[float, float] = (3.8, 4.2)
+
+    def position(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
+        if nu != 0:
+            raise ValueError(nu)
+        t = np.asarray(t, dtype=np.float64)
+        a, b = self.climb_s
+        s = np.clip((t - a) / (b - a), 0.0, 1.0)
+        h = self.height_m * (10 * s**3 - 15 * s**4 + 6 * s**5)
+        north = self.drift_mps * np.maximum(t - a, 0.0)
+        return np.stack([north, np.zeros_like(t), self.up * h], -1)
+
+    def roll(self, t: np.ndarray) -> np.ndarray:
+        a, b = self.swing_s
+        inside = (t >= a) & (t <= b)
+        return np.where(inside, np.radians(self.swing_deg) * (1 - np.cos(2 * np.pi * (t - a) / (b - a))) / 2, 0.0)
+
+    def R_world_from_body(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        return rot_zyx(np.full_like(t, self.yaw), np.zeros_like(t), self.roll(t))
 
 
 def us(t: np.ndarray) -> np.ndarray:
@@ -198,10 +241,12 @@ def write_px4_log(
     imu_frame_flu: bool = False,
     in_time_order: bool = True,
     gimbal: tuple[np.ndarray, np.ndarray, int] | None = None,
+    land_detected: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Path:
     """A ULog of ``flight`` (NED/FRD): vehicle_local_position and vehicle_attitude, camera_capture and
     sensor_combined where asked. ``imu_frame_flu`` writes the IMU in the wrong body frame (a frame mistake).
-    ``gimbal``: (times s, (N, 4) q w x y z, device_flags) as gimbal_device_attitude_status."""
+    ``gimbal``: (times s, (N, 4) q w x y z, device_flags) as gimbal_device_attitude_status.
+    ``land_detected``: (times s, landed bools) as vehicle_land_detected messages."""
     flight = flight or AnalyticFlight(up=-1.0)
     w = UlogWriter(start_us=int(us(pose_times_s[0])))
     events: list[tuple[int, int, dict[str, object]]] = []
@@ -238,6 +283,11 @@ def write_px4_log(
         for ti, q in zip(us(gimbal[0]), gimbal[1]):
             values = dict(timestamp=int(ti), target_system=1, target_component=154, device_flags=gimbal[2], q=q)
             events.append((int(ti), gs, {**values, "delta_yaw": float("nan"), "gimbal_device_id": 1}))
+    if land_detected is not None:
+        ld = w.topic("vehicle_land_detected", LAND_DETECTED)
+        for ti, landed in zip(us(land_detected[0]), land_detected[1]):
+            values = dict(timestamp=int(ti), freefall=False, ground_contact=bool(landed), maybe_landed=bool(landed))
+            events.append((int(ti), ld, {**values, "landed": bool(landed)}))
     if imu_times_s is not None:
         sc = w.topic("sensor_combined", SENSOR_COMBINED)
         ti = us(imu_times_s)

@@ -60,6 +60,9 @@ class LoggedFlight:
     # The camera's attitude on the body from the log's gimbal (PX4 gimbal_device_attitude_status) at times_s:
     # (N, 3, 3) R_body_from_cam, body in ``body_frame`` axes, OpenCV camera; None: no gimbal logged.
     R_body_from_cam: np.ndarray | None = None
+    # Whether the vehicle stood on the ground, as its autopilot said (PX4 vehicle_land_detected.landed):
+    # (M,) times and (M,) bools, each holding until the next; None: not logged.
+    landed: tuple[np.ndarray, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         if self.world_frame not in WORLD_FRAMES or self.body_frame not in BODY_FRAMES:
@@ -125,3 +128,25 @@ def resample_rotations(times_s: np.ndarray, R: Rotation, at_s: np.ndarray) -> Ro
 
 def overlap(times_a: np.ndarray, times_b: np.ndarray) -> tuple[float, float]:
     return max(float(times_a[0]), float(times_b[0])), min(float(times_a[-1]), float(times_b[-1]))
+
+
+def airborne_spans(flight: LoggedFlight) -> list[tuple[float, float]]:
+    """The spans of the flight's poses in which its land detector said airborne (``landed`` false), in
+    time order: each from the first message saying airborne to the next saying landed (or the last pose),
+    cut to the poses' times. [] when the detector never said airborne; the flight's land detector must be
+    logged (``flight.landed``)."""
+    assert flight.landed is not None
+    t, landed = flight.landed
+    lo, hi = float(flight.times_s[0]), float(flight.times_s[-1])
+    spans: list[tuple[float, float]] = []
+    start: float | None = None
+    for ti, on_ground in zip(t.tolist(), landed.tolist()):
+        if not on_ground and start is None:
+            start = ti
+        elif on_ground and start is not None:
+            spans.append((start, ti))
+            start = None
+    if start is not None:
+        spans.append((start, hi))
+    cut = [(max(a, lo), min(b, hi)) for a, b in spans]
+    return [(a, b) for a, b in cut if b > a]

@@ -134,16 +134,27 @@ def _georeference(flight: LoggedFlight, crs: str, offset_m: tuple[float, float, 
     return Georeference(to_world, gamma, crs if len(crs) < 40 else "the mesh's CRS")
 
 
-def capture_frames(path: str, flight: LoggedFlight, frames: int, sequence: int) -> np.ndarray:
-    """``--at captures``: the instants of sequence s, captures [sK, (s + 1)K) of those inside the poses."""
+def captures_inside(path: str, flight: LoggedFlight, span_s: tuple[float, float] | None = None) -> np.ndarray:
+    """``--at captures``: the camera's instants inside the poses (and inside ``span_s``, where given)."""
     if flight.capture_times_s is None:
         raise SynthgenError(f"{path}: --at captures, but the log has no camera_capture (render at --rate instead)")
     t = flight.capture_times_s
-    inside = t[(t >= flight.times_s[0]) & (t <= flight.times_s[-1])]
+    lo, hi = float(flight.times_s[0]), float(flight.times_s[-1])
+    if span_s is not None:
+        lo, hi = max(lo, span_s[0]), min(hi, span_s[1])
+    return t[(t >= lo) & (t <= hi)]
+
+
+def capture_frames(
+    path: str, flight: LoggedFlight, frames: int, sequence: int, span_s: tuple[float, float] | None = None
+) -> np.ndarray:
+    """``--at captures``: the instants of sequence s, captures [sK, (s + 1)K) of those inside the poses
+    (and the replay's span, where given)."""
+    inside = captures_inside(path, flight, span_s)
     need = (sequence + 1) * frames
     if len(inside) < need:
+        where = "the logged poses" if span_s is None else f"the replayed span {span_s[0]:.3f}-{span_s[1]:.3f} s"
         raise SynthgenError(
-            f"{path}: {len(inside)} camera captures inside the logged poses; sequence {sequence} of {frames} "
-            f"frames needs {need}"
+            f"{path}: {len(inside)} camera captures inside {where}; sequence {sequence} of {frames} frames needs {need}"
         )
     return inside[sequence * frames : need]

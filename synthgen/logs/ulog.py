@@ -15,6 +15,8 @@ since boot, as seconds):
   the poses are then those inside the gimbal's logged span (``use_gimbal=False``, an explicit
   ``--camera-mount``: the gimbal is only named in ``topics``, and the flight keeps its whole span);
 - the camera's instants: ``camera_capture`` (else ``camera_trigger``) timestamps;
+- whether the vehicle is on the ground: ``vehicle_land_detected.landed`` (each message's state holding until
+  the next), for a replay's airborne span (``synthgen.logs.flight.airborne_spans``);
 - IMU: ``sensor_combined``: ``gyro_rad`` at ``timestamp`` and ``accelerometer_m_s2`` at ``timestamp +
   accelerometer_timestamp_relative``, both FRD.
 """
@@ -45,6 +47,7 @@ TOPICS = (
     "camera_trigger",
     "sensor_combined",
     "gimbal_device_attitude_status",
+    "vehicle_land_detected",
 )
 RELATIVE_TIMESTAMP_INVALID = 2**31 - 1  # PX4's marker for "no accelerometer sample in this message"
 
@@ -154,6 +157,11 @@ def read_ulog(path: str, use_gimbal: bool = True) -> LoggedFlight:
         if ok.sum() >= 2 and (rel[ok] != 0).any():
             accel = np.stack([np.interp(t_imu, t_acc, accel[ok, i]) for i in range(3)], axis=-1)
         imu = ImuLog(t_imu, accel, gyro, "sensor_combined")
+    landed = None
+    if "vehicle_land_detected" in topics and "landed" in topics["vehicle_land_detected"]:
+        ld = topics["vehicle_land_detected"]
+        t_ld = check_times(path, "vehicle_land_detected", ld["timestamp"] / 1e6)
+        landed = (t_ld, np.asarray(ld["landed"]).astype(bool))
     return LoggedFlight(
         "ulog",
         str(path),
@@ -171,6 +179,7 @@ def read_ulog(path: str, use_gimbal: bool = True) -> LoggedFlight:
             **({"camera_attitude": "gimbal_device_attitude_status"} if logged_gimbal else {}),
         },
         R_body_from_cam=R_body_from_cam,
+        landed=landed,
     )
 
 
