@@ -440,3 +440,22 @@ def write_ros_bag(
                 conns[top] = writer.add_connection(top, msgtype, typestore=ts)
             writer.write(conns[top], ti, serialize(m, msgtype))  # type: ignore[arg-type]
     return path
+
+
+# The take-off log's land detector: on the ground until 1.5 s, airborne until 5.2 s (messages on each change
+# and repeated now and then, as PX4 publishes them); its poses at 50 Hz over 0..6 s.
+TAKEOFF_LANDED_S = np.array([0.0, 0.5, 1.0, 1.5, 2.5, 3.5, 4.5, 5.2, 5.7])
+TAKEOFF_LANDED = np.array([True, True, True, False, False, False, False, True, True])
+TAKEOFF_POSES_S = np.round(np.arange(0.0, 6.0 + 1e-9, 0.02), 6)
+
+
+def write_takeoff_log(path: Path, flight: TakeOffFlight | None = None, **kwargs: object) -> Path:
+    """A ULog as a real flight's begins: on the ground, the take-off, the climb, a brief attitude swing (98 deg
+    of roll over 3.8..4.2 s), with vehicle_land_detected saying airborne over 1.5..5.2 s."""
+    return write_px4_log(
+        path,
+        TAKEOFF_POSES_S,
+        flight or TakeOffFlight(),
+        land_detected=(TAKEOFF_LANDED_S, TAKEOFF_LANDED),
+        **kwargs,  # type: ignore[arg-type]
+    )

@@ -75,7 +75,8 @@ def test_stored_scans_are_the_first_hits_along_their_beams(noiseless):
 @pytest.mark.slow
 def test_a_swept_scan_in_a_sequence(tmp_path):
     """The first column of each frame's scan leaves from the frame's own pose (its JSON's); later columns
-    from later poses, so the same beams read other ranges than a scan held at the frame's pose."""
+    from later poses, so the same beams read other ranges than a scan held at the frame's pose; past the
+    plan's end, from the end's pose carried on at its velocity (trimesh's cast from that pose by hand)."""
     model = tmp_path / "vlp.yaml"
     model.write_text(yaml.safe_dump({"preset": "vlp-16", "columns": 90, "range_noise_m": 0.0}))
     out = tmp_path / "seq"
@@ -109,6 +110,27 @@ def test_a_swept_scan_in_a_sequence(tmp_path):
         late = pts[:, 6] > 0.05
         moved = max(moved, float(np.nanmax(np.abs(pts[late, 3] - held[late]))))
     assert moved > 0.01 and math.isfinite(moved)
+    # The last frame is at the plan's end, so its whole sweep lies past it: each column from the end's pose
+    # carried on at the end's velocity and angular velocity (its JSON's), p = p_e + v dt, R = R_e expm([w] dt),
+    # as the camera's exposure is; not held at the end's pose.
+    from scipy.linalg import expm
+
+    last = max(ds.iter_samples(), key=lambda s: s.meta["index"])
+    pts, T_end = last.lidar, last.T_world_from_cam
+    T_cam_from_lidar = np.asarray(last.meta["lidar"]["T_cam_from_lidar"])
+    v, w = np.asarray(last.meta["velocity_world"]), np.asarray(last.meta["angular_velocity_cam"])
+    skew = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    carried = np.full(len(pts), np.nan)
+    for dt in np.unique(pts[:, 6].astype(np.float64)):
+        column = pts[:, 6] == dt
+        T = T_end.copy()
+        T[:3, :3] = T_end[:3, :3] @ expm(skew * dt)
+        T[:3, 3] = T_end[:3, 3] + v * dt
+        carried[column] = exact_ranges(tm, record, T @ T_cam_from_lidar, pts[column])
+    np.testing.assert_allclose(pts[:, 3], carried, atol=1e-3)
+    held = exact_ranges(tm, record, T_end @ T_cam_from_lidar, pts)
+    late = pts[:, 6] > 0.05
+    assert np.nanmax(np.abs(pts[late, 3] - held[late])) > 0.01  # holding the end's pose reads other ranges
 
 
 @pytest.mark.parametrize(

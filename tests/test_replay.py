@@ -17,8 +17,15 @@ from synthgen.logs.replay import LogOptions
 from synthgen.mesh import load_mesh
 from synthgen.planners import PoseFile, mesh_only, plan_file
 from synthgen.raycast import RayCaster
-from tests.conftest import DEMO_MESH, run_cli
-from tests.log_writers import AnalyticFlight, quat_wxyz, write_px4_log, write_ros_bag
+from tests.conftest import DEMO_MESH, cli_in_process, reference_depth, run_cli
+from tests.log_writers import (
+    AnalyticFlight,
+    TakeOffFlight,
+    quat_wxyz,
+    write_px4_log,
+    write_ros_bag,
+    write_takeoff_log,
+)
 
 P_ENU_FROM_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 D_FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0])
@@ -306,3 +313,189 @@ def test_render_settings_place_a_log_through_the_crs(tmp_path):
     anchored = RenderConfig(**base, crs="EPSG:32632", crs_offset=(e, n), anchor=(50.0, 50.0, 30.0))
     plan, _ = SequenceSource.for_mesh(anchored, mesh).plan(0)
     assert plan.info["placement"] == "anchored"
+
+
+# --- replays without --frames: the span, its frames, and frames that see past the mesh ------------------
+
+
+def replay_config(log, **kw) -> RenderConfig:
+    """The settings the CLI makes of ``render --trajectory LOG --anchor 0 0 0 --rate 2`` (no --frames)."""
+    from synthgen.config import make_config
+
+    settings = dict(mesh=str(DEMO_MESH), out="o", trajectory=str(log), rate=2.0, anchor=(0.0, 0.0, 0.0))
+    return make_config({**settings, "width": 64, "height": 48, **kw})
+
+
+def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
+    """The land detector says airborne from 1.5 s to 5.2 s: floor(3.7 x 2) + 1 = 8 frames at 1.5 + k / 2 s, not
+    the ground segment before take-off; the one frame inside the 98 deg swing (4.0 s) sees past the mesh, as
+    an independent trimesh cast from the pose computed by hand says, and is kept and counted."""
+    from synthgen.config import checked
+    from synthgen.planners import AIRBORNE
+    from synthgen.pose_source import configured
+    from synthgen.sequence import SequenceSource
+
+    mesh, caster = demo
+    log = write_takeoff_log(tmp_path / "f.ulg")
+    config = replay_config(log)
+    assert config.frames == 0 and config.span is None  # nothing asked of the user beyond the log and the rate
+    derived = checked(configured(config, mesh))
+    assert (derived.frames, derived.n, derived.sequences, derived.span) == (8, 8, 1, (1.5, 5.2))
+    plan, _ = SequenceSource.for_mesh(derived, mesh).plan(0)
+    assert np.allclose(plan.times_s, 1.5 + np.arange(8) / 2.0)
+    assert plan.info["span"] == {"t_s": [1.5, 5.2], "from": AIRBORNE, "logged_s": [0.0, 6.0]}
+    ground = float(caster.surface_height(np.array([[0.0, 0.0]]))[0])
+    p, R = expected_cam(TakeOffFlight(), plan.times_s, (0.0, 0.0), ground, 0.0)
+    T = plan.poses()
+    assert np.abs(T[:, :3, 3] - p).max() < 1e-3
+    cos = (np.einsum("nij,nij->n", T[:, :3, :3], R) - 1) / 2
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.01
+    K = intrinsics_of(derived).K
+    misses = []
+    for Ti_p, Ti_R in zip(p, R):
+        Tw = np.eye(4)
+        Tw[:3, :3], Tw[:3, 3] = Ti_R, Ti_p
+        misses.append(int(np.isnan(reference_depth(DEMO_MESH, K, Tw, 64, 48, step=4)).sum()))
+    assert [k for k, m in enumerate(misses) if m] == [5]  # 4.0 s: the swing's peak
+    assert plan.info["frames_past_mesh"] == {"count": 1, "frames": [5], "t_s": [4.0]}
+    record = derived.dataset_settings()
+    assert record["span"] == [1.5, 5.2] and record["frames"] == 8 and "strict" not in record
+    # --sequences 2: two equal parts of the same frames; 3: 8 // 3 = 2 frames each, the last 2 left out
+    halves = checked(configured(replay_config(log, sequences=2), mesh))
+    assert (halves.frames, halves.n) == (4, 8)
+    second, _ = SequenceSource.for_mesh(halves, mesh).plan(1)
+    assert np.allclose(second.times_s, 3.5 + np.arange(4) / 2.0)
+    thirds = checked(configured(replay_config(log, sequences=3), mesh))
+    assert (thirds.frames, thirds.n) == (2, 6)
+
+
+def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(demo, tmp_path):
+    from synthgen.config import checked
+    from synthgen.pose_source import configured
+    from synthgen.sequence import SequenceSource
+
+    mesh, _ = demo
+
+    def first_plan(config):
+        derived = checked(configured(config, mesh))
+        return derived, SequenceSource.for_mesh(derived, mesh).plan(0)[0]
+
+    log = write_takeoff_log(tmp_path / "f.ulg")
+    derived, plan = first_plan(replay_config(log, span=(2.0, 4.0)))
+    assert derived.frames == 5 and np.allclose(plan.times_s, [2.0, 2.5, 3.0, 3.5, 4.0])
+    assert plan.info["span"]["from"] == "--span" and plan.info["span"]["t_s"] == [2.0, 4.0]
+    # --frames with --span: frames from the span's start, which must hold them all
+    derived, plan = first_plan(replay_config(log, span=(2.2, 4.0), frames=3))
+    assert np.allclose(plan.times_s, [2.2, 2.7, 3.2])
+    with pytest.raises(SynthgenError, match=r"the replayed span of .*, 2\.200-4\.000 s \(--span\), holds 4 frames"):
+        first_plan(replay_config(log, span=(2.2, 4.0), frames=3, sequences=2))  # sequence 1 would end at 4.7 s
+    bag = write_ros_bag(tmp_path / "f.bag", "rosbag1", np.arange(0, 10, 0.1))
+    derived, plan = first_plan(replay_config(bag, anchor=(0.0, 0.0, 30.0)))
+    assert derived.frames == 20 and plan.info["span"]["from"] == "the whole log"  # 0..9.9 s: floor(19.8) + 1
+    ulog = write_px4_log(tmp_path / "plain.ulg", np.arange(0, 10, 0.1))
+    derived, plan = first_plan(replay_config(ulog, anchor=(0.0, 0.0, 30.0)))
+    assert plan.info["span"]["from"] == "the whole log: no vehicle_land_detected"
+    tum = tmp_path / "f.txt"
+    tum.write_text("".join(f"{t} {2 * t} 0 80 1 0 0 0\n" for t in (0.0, 1.0, 2.0, 3.0)))  # nadir (180 deg about x)
+    derived, plan = first_plan(replay_config(tum, anchor=None))
+    assert derived.frames == 7 and plan.info["span"]["from"] == "the whole file"
+    assert np.allclose(plan.times_s, np.arange(7) / 2.0)
+
+
+def test_a_log_that_took_off_twice_replays_its_longest_flight(demo, tmp_path):
+    from synthgen.logs.read import read_flight
+    from synthgen.planners import AIRBORNE, replay_span
+
+    landed_s = np.array([0.0, 0.5, 1.2, 1.6, 4.5, 5.0])
+    landed = np.array([True, False, True, False, True, False])  # airborne 0.5-1.2, 1.6-4.5, 5.0-(6.0: the end)
+    log = write_px4_log(tmp_path / "f.ulg", np.arange(0, 6.0001, 0.02), land_detected=(landed_s, landed))
+    from synthgen.logs.flight import airborne_spans
+
+    assert airborne_spans(read_flight(log)) == [(0.5, 1.2), (1.6, 4.5), (5.0, 6.0)]
+    span = replay_span(str(log), LogOptions())
+    assert (span.t0_s, span.t1_s) == (1.6, 4.5) and span.why == f"{AIRBORNE}, the longest of its 3 flights"
+    assert span.frames(2.0) == 6 and span.frames(10.0) == 30  # floor(2.9 x 10 + 1e-9) + 1: 4.5 itself is a step
+
+
+def render_cli(tmp_path, log, *extra):
+    return (
+        "render",
+        *("--mesh", str(DEMO_MESH), "--out", str(tmp_path / "out"), "--trajectory", str(log)),
+        *("--rate", "2", "--width", "64", "--height", "48", "--anchor", "0", "0", "0", *extra),
+    )
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (("--strict",), "pose file {log}: 1 of 8 frames of sequence 0 see past the mesh (the first at t = 4.000 s)"),
+        (("--span", "5", "70"), "--span 5 70 is not inside the logged poses: {log}'s poses span 0.000-6.000 s"),
+        (("--span", "3", "2"), "--span takes T0 T1, two times of the log's clock in seconds with T0 < T1"),
+        (("--span", "2", "2.4", "--sequences", "2"), "holds 1 frames at 2 Hz: too few for 2 sequence(s)"),
+        (("--n", "8"), "without --frames a replay renders its span at --rate"),
+        (("--frames", "1"), "--frames must be at least 2 frames per sequence, got 1"),
+    ],
+)
+def test_bad_replay_settings_are_one_line_and_write_nothing(tmp_path, extra, match):
+    log = write_takeoff_log(tmp_path / "f.ulg")
+    done = cli_in_process(*render_cli(tmp_path, log, *extra))
+    assert done.returncode == 1 and match.format(log=log) in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert not (tmp_path / "out").exists(), "nothing written"
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (("--trajectory", "random", "--frames", "3", "--span", "0", "1"), "--span: for a replay (--trajectory FILE)"),
+        (("--trajectory", "survey", "--frames", "3", "--strict"), "--strict: for a replay (--trajectory FILE)"),
+        (("--trajectory", "random"), "--frames must be at least 2 frames per sequence, got 0"),  # planned: as before
+        (("--n", "3", "--strict"), "--strict: for a replay, given as --trajectory FILE"),
+    ],
+)
+def test_replay_flags_elsewhere_are_one_line(tmp_path, args, match):
+    done = cli_in_process("render", "--mesh", str(DEMO_MESH), "--out", str(tmp_path / "out"), *args)
+    assert done.returncode == 1 and match in done.stderr, done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_log_never_airborne_asks_for_a_span(tmp_path):
+    log = write_px4_log(
+        tmp_path / "f.ulg", np.arange(0, 4, 0.02), land_detected=(np.array([0.0, 2.0]), np.array([True, True]))
+    )
+    done = cli_in_process(*render_cli(tmp_path, log))
+    assert done.returncode == 1 and "never says airborne (landed false)" in done.stderr, done.stderr
+    assert "give --span T0 T1, or --frames K" in done.stderr and not (tmp_path / "out").exists()
+
+
+def test_the_dry_run_of_a_replay_says_its_span_and_the_frames_past_the_mesh(tmp_path):
+    log = write_takeoff_log(tmp_path / "f.ulg")
+    png = tmp_path / "plan.png"
+    done = cli_in_process(*render_cli(tmp_path, log, "--dry-run", "--png", str(png)))
+    assert done.returncode == 0, done.stderr
+    assert "dry run: 1 sequences x 8 frames" in done.stderr
+    assert (
+        "replayed 1.50-5.20 s of the log (the airborne span: PX4 vehicle_land_detected; its poses span 0.00-6.00 s) "
+        "at 2 Hz, 8 frames" in done.stderr
+    )
+    assert "1 frame(s) see past the mesh by the pose check" in done.stderr
+    assert png.is_file() and not (tmp_path / "out").exists()
+
+
+def test_records_of_replays_keep_their_keys_unless_span_or_strict_are_set(tmp_path):
+    """--frames jobs record what they did before --span and --strict existed; the new keys appear when set."""
+    log = write_px4_log(tmp_path / "f.ulg", np.arange(0, 10, 0.1))
+    base = RenderConfig(mesh="m", n=4, out="o", trajectory=str(log), frames=4, anchor=(0.0, 0.0, 30.0))
+    assert not {"span", "strict"} & set(base.dataset_settings())
+    assert not {"span", "strict"} & set(RenderConfig(mesh="m", n=4, out="o").dataset_settings())
+    strict = RenderConfig(mesh="m", n=4, out="o", trajectory=str(log), frames=4, strict=True, span=(1.0, 5.0))
+    assert strict.dataset_settings()["strict"] is True and strict.dataset_settings()["span"] == [1.0, 5.0]
+    json.dumps(strict.dataset_settings())
+    args = (
+        __import__("synthgen.cli", fromlist=["build_parser"])
+        .build_parser()
+        .parse_args(["render", "--span", "1", "5", "--strict"])
+    )
+    from synthgen.cli import _render_settings
+
+    assert {k: _render_settings(args)[k] for k in ("span", "strict")} == {"span": (1.0, 5.0), "strict": True}

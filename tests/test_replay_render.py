@@ -1,5 +1,8 @@
 """A synthetic flight rendered, logged (PX4 ULog and a ROS 1 bag, both written in the test) and replayed
-through ``--trajectory FILE`` gives its own frames back: the same poses and depth within 0.1 mm."""
+through ``--trajectory FILE`` gives its own frames back: the same poses and depth within 0.1 mm. A real
+log's shape (the ground before take-off, a land detector, a brief attitude swing that sees past the mesh)
+replayed as a user runs it, without --frames: its airborne span, the swing rendered with depth 0 where no
+surface is, as trimesh's own cast from the pose computed by hand says."""
 
 from __future__ import annotations
 
@@ -12,8 +15,17 @@ from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.verify import verify
 from synthgen.run import render
-from tests.conftest import DEMO_MESH
-from tests.log_writers import ATTITUDE, CAPTURE, LOCAL_POSITION, UlogWriter, quat_wxyz, us
+from tests.conftest import DEMO_MESH, reference_depth, run_cli
+from tests.log_writers import (
+    ATTITUDE,
+    CAPTURE,
+    LOCAL_POSITION,
+    TakeOffFlight,
+    UlogWriter,
+    quat_wxyz,
+    us,
+    write_takeoff_log,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -110,3 +122,64 @@ def test_a_rendered_flight_logged_and_replayed_gives_its_frames_back(tmp_path):
             assert (valid == (b.depth > 0)).all()
             assert np.abs(a.depth[valid] - b.depth[valid]).max() < 1e-4, name  # 0.1 mm
         assert again[0].meta["plan"]["log"] == ("ulog" if name == "ulog" else "rosbag1")
+
+
+def test_a_log_replayed_without_frames_renders_its_airborne_span_and_the_swing_past_the_mesh(tmp_path):
+    """``render --trajectory take-off.ulg --anchor 0 0 0 --rate 2`` (no --frames): the 8 frames of the airborne
+    span 1.5..5.2 s, each pose as computed here from the closed-form flight, each depth as trimesh casts it
+    from that pose through the pixel centres; the frame at the 98 deg swing (4.0 s) sees the sky past the
+    mesh: depth 0 exactly where trimesh finds no surface, its valid_fraction says how much, and the summary
+    counts it."""
+    import trimesh
+
+    log = write_takeoff_log(tmp_path / "takeoff.ulg")
+    out = tmp_path / "out"
+    w, h = 32, 24
+    done = run_cli(
+        "render",
+        *("--mesh", str(DEMO_MESH), "--trajectory", str(log), "--anchor", "0", "0", "0", "--rate", "2"),
+        *("--width", str(w), "--height", str(h), "--device", "cpu", "--out", str(out)),
+    )
+    assert done.returncode == 0, done.stderr
+    assert (
+        "replayed 1.50-5.20 s of the log (the airborne span: PX4 vehicle_land_detected; its poses span 0.00-6.00 s) "
+        "at 2 Hz, 8 frames" in done.stderr
+    )
+    assert "1 frames see past the mesh somewhere (depth 0 there, flow mask 3): a replay renders" in done.stderr
+    assert verify(out) == ([], 8)
+    ds = open_dataset(out)
+    assert ds.manifest["stats"]["frames_past_mesh"] == 1 and ds.manifest["stats"]["frames_with_holes"] == 1
+    samples = sorted(ds.iter_samples(), key=lambda s: s.meta["index"])
+    t = np.array([s.meta["t"] for s in samples])
+    assert np.allclose(t, 1.5 + np.arange(8) / 2.0, atol=1e-9)  # none from the ground segment before 1.5 s
+    # The pose by hand: the anchor puts the first logged position (on the ground) on the surface at (0, 0).
+    tm = trimesh.load(str(DEMO_MESH), force="mesh", process=False)
+    hit, _, _ = trimesh.ray.ray_triangle.RayMeshIntersector(tm).intersects_location(
+        np.array([[0.0, 0.0, 1e4]]), np.array([[0.0, 0.0, -1.0]]), multiple_hits=False
+    )
+    ground = float(hit[0, 2])
+    flight = TakeOffFlight()
+    p = (P_NED_FROM_ENU.T @ (flight.position(t) - flight.position(np.zeros(1))).T).T + [0.0, 0.0, ground]
+    R = P_NED_FROM_ENU.T @ flight.R_world_from_body(t) @ D_FRD_FROM_FLU.T @ R_FLU_FROM_CAM
+    K = np.asarray(ds.manifest["camera"]["K"])
+    for k, s in enumerate(samples):
+        assert np.abs(s.T_world_from_cam[:3, 3] - p[k]).max() < 1e-3
+        assert np.abs(s.T_world_from_cam[:3, :3] - R[k]).max() < 1e-4
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R[k], p[k]
+        ref = reference_depth(DEMO_MESH, K, T, w, h)
+        surface = np.isfinite(ref)
+        assert s.meta["valid_fraction"] == pytest.approx(float((s.depth > 0).mean()))
+        if k == 5:  # 4.0 s, the swing's peak: part sky
+            assert 0.05 < s.meta["valid_fraction"] < 0.95 and s.meta["t"] == pytest.approx(4.0)
+            assert (~surface).sum() > 0.05 * w * h
+        else:
+            assert s.meta["valid_fraction"] == 1.0 and surface.all()
+        agree = (s.depth > 0) == surface
+        assert agree.mean() >= 0.98, (k, agree.mean())  # a pixel or so where the horizon crosses its centre
+        both = (s.depth > 0) & surface
+        rel = np.abs(s.depth[both] - ref[both]) / ref[both]
+        assert np.median(rel) < 1e-4 and rel.max() < 1e-2, (k, np.median(rel), rel.max())
+    assert samples[0].meta["plan"]["frames_past_mesh"] == {"count": 1, "frames": [5], "t_s": [4.0]}
+    assert samples[0].meta["plan"]["span"]["t_s"] == [1.5, 5.2]
+    assert ds.manifest["config"]["span"] == [1.5, 5.2] and ds.manifest["config"]["frames"] == 8
