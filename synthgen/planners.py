@@ -996,6 +996,7 @@ class ReplaySpan:
     why: str
     logged_s: tuple[float, float]
     captures: int | None = None
+    source: str = "log"  # log | pose file
 
     def frames(self, rate_hz: float) -> int:
         """Frames at exact 1/rate steps from the window's start that lie inside it: floor((t1 - t0) rate) + 1
@@ -1003,7 +1004,7 @@ class ReplaySpan:
         return math.floor((self.t1_s - self.t0_s) * rate_hz + 1e-9) + 1
 
     def record(self) -> dict[str, Any]:
-        return {"t_s": [self.t0_s, self.t1_s], "from": self.why, "logged_s": list(self.logged_s)}
+        return {"t_s": [self.t0_s, self.t1_s], "from": self.why, "logged_s": list(self.logged_s), "of": self.source}
 
 
 def replay_span(path: str, log: LogOptions, span_s: tuple[float, float] | None = None) -> ReplaySpan:
@@ -1040,7 +1041,7 @@ def replay_span(path: str, log: LogOptions, span_s: tuple[float, float] | None =
         )
     if log.at == "captures" and flight is not None:
         captures = len(captures_inside(path, flight, (t0, t1)))
-    return ReplaySpan(t0, t1, why, (lo, hi), captures)
+    return ReplaySpan(t0, t1, why, (lo, hi), captures, "log" if flight is not None else "pose file")
 
 
 def plan_file(

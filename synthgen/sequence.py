@@ -9,9 +9,11 @@ trajectory's analytic derivatives (``synthgen.imu``), radar returns per frame as
 
 A sequence is the unit of work: a shard holds whole sequences, and a sequence that is not wholly
 staged is rendered again from its first frame (same bytes), since a frame's flow needs the next.
-Depth is 0 where a rendered ray leaves the mesh (the plan checks every frame against the mesh by
-ray cast first; the full-resolution render is the authority, and a frame it finds holes in keeps
-them, counted in ``stats.frames_with_holes``), and the flow mask says so.
+Depth is 0 where a rendered ray leaves the mesh (a planned flight checks every frame against the mesh
+by ray cast first; the full-resolution render is the authority, and a frame it finds holes in keeps
+them, counted in ``stats.frames_with_holes``), and the flow mask says so. A replay (``--trajectory
+FILE``) keeps the frames its check finds seeing past the mesh, as flown (``stats.frames_past_mesh``;
+``--strict`` refuses them), and without ``--frames`` renders its span (``replay_configured``).
 """
 
 from __future__ import annotations
@@ -461,7 +463,10 @@ def replay_line(span: dict[str, Any], cfg: dict[str, Any], sequences: int, frame
     (t0, t1), (lo, hi) = span["t_s"], span["logged_s"]
     at = "at its camera's captures" if cfg.get("at") == "captures" else f"at {cfg['rate']:g} Hz"
     parts = f"{sequences} sequences of {frames // max(sequences, 1)} frames" if sequences > 1 else f"{frames} frames"
-    return f"replayed {t0:.2f}-{t1:.2f} s of the log ({span['from']}; its poses span {lo:.2f}-{hi:.2f} s) {at}, {parts}"
+    return (
+        f"replayed {t0:.2f}-{t1:.2f} s of the {span.get('of', 'log')} ({span['from']}; its poses span "
+        f"{lo:.2f}-{hi:.2f} s) {at}, {parts}"
+    )
 
 
 def past_mesh_words(count: int, replay: bool, planned: bool = False) -> str:

@@ -343,7 +343,7 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
     assert (derived.frames, derived.n, derived.sequences, derived.span) == (8, 8, 1, (1.5, 5.2))
     plan, _ = SequenceSource.for_mesh(derived, mesh).plan(0)
     assert np.allclose(plan.times_s, 1.5 + np.arange(8) / 2.0)
-    assert plan.info["span"] == {"t_s": [1.5, 5.2], "from": AIRBORNE, "logged_s": [0.0, 6.0]}
+    assert plan.info["span"] == {"t_s": [1.5, 5.2], "from": AIRBORNE, "logged_s": [0.0, 6.0], "of": "log"}
     ground = float(caster.surface_height(np.array([[0.0, 0.0]]))[0])
     p, R = expected_cam(TakeOffFlight(), plan.times_s, (0.0, 0.0), ground, 0.0)
     T = plan.poses()
@@ -399,7 +399,14 @@ def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(d
     tum.write_text("".join(f"{t} {2 * t} 0 80 1 0 0 0\n" for t in (0.0, 1.0, 2.0, 3.0)))  # nadir (180 deg about x)
     derived, plan = first_plan(replay_config(tum, anchor=None))
     assert derived.frames == 7 and plan.info["span"]["from"] == "the whole file"
-    assert np.allclose(plan.times_s, np.arange(7) / 2.0)
+    assert plan.info["span"]["of"] == "pose file" and np.allclose(plan.times_s, np.arange(7) / 2.0)
+    # --at captures without --frames: the captures inside the airborne span (1.5..5.2 s), in equal parts
+    captures = np.array([0.4, 1.2, 1.7, 2.3, 2.9, 3.6, 4.4, 5.1, 5.6])
+    log = write_takeoff_log(tmp_path / "c.ulg", capture_times_s=captures)
+    derived, plan = first_plan(replay_config(log, at="captures", sequences=2))
+    assert derived.frames == 3 and np.allclose(plan.times_s, captures[2:5], atol=1e-6)  # 6 inside: 1.7..5.1
+    second = SequenceSource.for_mesh(derived, mesh).plan(1)[0]
+    assert np.allclose(second.times_s, captures[5:8], atol=1e-6)
 
 
 def test_a_log_that_took_off_twice_replays_its_longest_flight(demo, tmp_path):
