@@ -1074,8 +1074,15 @@ def plan_file(
     span = None
     if s.span_s is not None:  # the window replayed, and why (recorded only where one is: older jobs keep theirs)
         span = replay_span(s.path, s.log, s.span_s)
-        default = replay_span(s.path, s.log)
-        if abs(default.t0_s - span.t0_s) <= SPAN_TOL_S and abs(default.t1_s - span.t1_s) <= SPAN_TOL_S:
+        try:
+            default: ReplaySpan | None = replay_span(s.path, s.log)
+        except SynthgenError:  # a land detector that never said airborne: the span is --span's
+            default = None
+        if (
+            default is not None
+            and abs(default.t0_s - span.t0_s) <= SPAN_TOL_S
+            and abs(default.t1_s - span.t1_s) <= SPAN_TOL_S
+        ):
             span = dataclasses.replace(span, why=default.why)
         info = {**info, "span": span.record()}
     start, end = (float(times[0]), float(times[-1])) if span is None else (span.t0_s, span.t1_s)

@@ -473,6 +473,8 @@ def test_a_log_never_airborne_asks_for_a_span(tmp_path):
     done = cli_in_process(*render_cli(tmp_path, log))
     assert done.returncode == 1 and "never says airborne (landed false)" in done.stderr, done.stderr
     assert "give --span T0 T1, or --frames K" in done.stderr and not (tmp_path / "out").exists()
+    done = cli_in_process(*render_cli(tmp_path, log, "--span", "1", "3", "--dry-run", "--png", str(tmp_path / "p.png")))
+    assert done.returncode == 0 and "replayed 1.00-3.00 s of the log (--span;" in done.stderr, done.stderr
 
 
 def test_the_dry_run_of_a_replay_says_its_span_and_the_frames_past_the_mesh(tmp_path):
