@@ -966,7 +966,7 @@ def format_dry_run_sequence(result: dict[str, Any]) -> str:
             else ""
         )
         + (
-            f"\n{past_mesh_words(result['frames_past_mesh'], True, planned=True)}"
+            f"\n{past_mesh_words(result['frames_past_mesh'], True, True, result['num_samples'])}"
             if result.get("frames_past_mesh")
             else ""
         )

@@ -469,13 +469,18 @@ def replay_line(span: dict[str, Any], cfg: dict[str, Any], sequences: int, frame
     )
 
 
-def past_mesh_words(count: int, replay: bool, planned: bool = False) -> str:
+def past_mesh_words(count: int, replay: bool, planned: bool = False, frames: int | None = None) -> str:
     """A sequence's frames that see past the mesh, in words (a replay renders them; --strict refuses);
-    ``planned``: as the dry run's pose check found them (before rendering)."""
+    ``planned``: as the dry run's pose check found them (before rendering), of ``frames``."""
     if planned:
+        every = (
+            "; every frame does: is the log placed over the mesh as flown? (--anchor X Y [H], --altitude-offset M)"
+            if count == frames
+            else ""
+        )
         return (
             f"{count} frame(s) see past the mesh by the pose check: rendered as flown, with depth 0 where no surface "
-            "is (--strict refuses them)"
+            f"is (--strict refuses them){every}"
         )
     why = (
         ": a replay renders what was flown (valid_fraction in their JSON says how much has depth; --strict "

@@ -487,8 +487,14 @@ def test_the_dry_run_of_a_replay_says_its_span_and_the_frames_past_the_mesh(tmp_
         "replayed 1.50-5.20 s of the log (the airborne span: PX4 vehicle_land_detected; its poses span 0.00-6.00 s) "
         "at 2 Hz, 8 frames" in done.stderr
     )
-    assert "1 frame(s) see past the mesh by the pose check" in done.stderr
+    assert "1 frame(s) see past the mesh by the pose check" in done.stderr and "every frame does" not in done.stderr
     assert png.is_file() and not (tmp_path / "out").exists()
+    # As logged (no --anchor), the log's origin is the mesh's (0, 0, 0): under the demo mesh's surface (29-65 m)
+    args = render_cli(tmp_path, log, "--dry-run", "--png", str(png))
+    at = args.index("--anchor")
+    under = cli_in_process(*args[:at], *args[at + 4 :])
+    assert under.returncode == 0 and "8 frame(s) see past the mesh by the pose check" in under.stderr, under.stderr
+    assert "every frame does: is the log placed over the mesh as flown? (--anchor X Y [H]" in under.stderr
 
 
 def test_records_of_replays_keep_their_keys_unless_span_or_strict_are_set(tmp_path):
