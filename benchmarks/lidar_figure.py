@@ -1,4 +1,4 @@
-"""The LiDAR figure of the docs (docs/lidar.png): one demo-terrain sample rendered with ``--lidar os1-64``,
+"""The LiDAR figure of the docs (docs/lidar.png): one demo-site sample rendered with ``--lidar os1-64``,
 its scan over the image, the dense depth, the scan's sparse depth against the dense one, and a bird's-eye
 view of the whole scan.
 
@@ -25,7 +25,7 @@ from synthgen.lidar import sparse_depth  # noqa: E402
 from synthgen.preview import lidar_overlay  # noqa: E402
 from synthgen.run import render  # noqa: E402
 
-DEMO = REPO / "meshes" / "demo_terrain.obj"
+DEMO = REPO / "meshes" / "demo_site.obj"
 
 
 def main() -> int:

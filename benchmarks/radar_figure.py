@@ -5,7 +5,7 @@ Counted is what the network's radar channel would hold: simulated returns that p
 (``project_radar``'s rule), and the corners ``synthetic_radar`` keeps; ranges are the painted values,
 planar depth along the camera axis. One draw per frame and source, seeded by the frame's index.
 
-    synthgen render --mesh meshes/demo_terrain.obj --n 100 --out /tmp/radar_demo --device cpu
+    synthgen render --mesh meshes/demo_site.obj --n 100 --out /tmp/radar_demo --device cpu
     python benchmarks/radar_figure.py /tmp/radar_demo --png docs/radar.png
 """
 
