@@ -41,15 +41,15 @@ def render_twin(flight, project: Path, out: Path) -> str:
         "synthgen.cli",
         "render",
         "--mesh",
-        str(flight.mesh),
+        str(Path(flight.mesh).resolve()),
         "--poses",
-        str(project),
+        project.name,  # from its folder (below), so the twin records and its preview names it so
         "--out",
-        str(out),
+        str(out.resolve()),
         "--device",
         "cpu",
     ]
-    done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    done = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=project.parent)
     return done.stderr
 
 
