@@ -142,3 +142,24 @@ def test_the_site_renders_detail_at_10_m(tmp_path):
         energy[mesh.stem] = [high_frequency(s.rgb) for s in open_dataset(out).iter_samples()]
     # 160 x 120 px of the paper's camera at 10 m: 7.5 cm pixels, 3 per 29 cm texel of the old demo
     assert min(energy["demo_site"]) > 4 * max(energy["demo_terrain"]), energy
+
+
+def test_the_view_shows_the_site_with_its_uvs():
+    """``synthgen view`` draws the site textured: trimesh splits its vertices along the cells' UV seams, and
+    every corner keeps the position and UV the OBJ gives it (Rerun's v from the top)."""
+    from synthgen.mesh import load_mesh
+    from synthgen.view import TEXTURE_PX, textured
+
+    shown = textured(load_mesh(SITE, "z"))
+    assert shown is not None
+    vertices, faces, texcoords, image = shown
+    assert len(faces) == 20_000 and image.shape == (TEXTURE_PX, TEXTURE_PX, 3)
+    v, vt, fv, ft = read_obj(SITE)
+    ours = np.concatenate([v[fv].reshape(-1, 3), vt[ft].reshape(-1, 2)], axis=1)
+    theirs = np.concatenate(
+        [vertices[faces].reshape(-1, 3), np.stack([texcoords[:, 0], 1 - texcoords[:, 1]], 1)[faces].reshape(-1, 2)],
+        axis=1,
+    )
+    key = lambda a: np.unique(np.round(a * [100, 100, 100, 1e5, 1e5]).astype(np.int64), axis=0)  # noqa: E731
+    assert np.array_equal(key(ours), key(theirs))
+    assert len(vertices) > len(v)  # split along the seams
