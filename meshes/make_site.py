@@ -111,7 +111,7 @@ def blobs(rng: np.random.Generator, count: int, r_px: tuple[float, float], n: in
 
 
 def shade(height: np.ndarray, strength: float) -> np.ndarray:
-    """Baked light from the north-west on a periodic height map: a factor around 1."""
+    """Baked light from the south-east (a morning sun) on a periodic height map: a factor around 1."""
     gy = (np.roll(height, -1, 0) - np.roll(height, 1, 0)) / 2  # rows run north (v up)
     gx = (np.roll(height, -1, 1) - np.roll(height, 1, 1)) / 2
     return 1.0 + strength * (-gx * 0.7071 + gy * 0.7071)
@@ -195,7 +195,7 @@ def stubble(rng: np.random.Generator) -> np.ndarray:
 
 
 def forest(rng: np.random.Generator) -> np.ndarray:
-    """Canopy from above: crowns of 1-2.5 m radius, each lit from the north-west, dark gaps between."""
+    """Canopy from above: crowns of 1-2.5 m radius, each lit from the south-east, dark gaps between."""
     crowns = blobs(rng, 55, (40, 100))
     crowns = np.maximum(crowns, blobs(rng, 40, (22, 45)))
     leaves = fbm(rng, (3, 1.2))
@@ -415,7 +415,7 @@ def layout(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray
             kind = FIELD_KINDS[int(rng.integers(len(FIELD_KINDS)))]
             names = [kind, kind + "_b"] if kind + "_b" in index else [kind]
         t, f = int(rng.integers(4)), bool(rng.integers(2))
-        if names[0] in ("forest", "gravel"):  # their light is baked from the north-west: keep it there
+        if names[0] in ("forest", "gravel"):  # their light is baked from the south-east: keep it there
             t, f = 0, False
         for j in range(r0, r1):
             for i in range(c0, c1):
