@@ -33,6 +33,25 @@ def test_the_script_writes_the_committed_files(tmp_path):
     assert total < 6e6  # small in the repository
 
 
+def test_inspect_says_the_paper_recipe_fits(tmp_path):
+    """``synthgen inspect``: one textured material, no holes, and whole views at every tilt within the
+    paper's 22.5 deg from well above its 51 m (so most poses there see only mesh)."""
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "synthgen.cli", "inspect", "--mesh", str(SITE), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(done.stdout)
+    assert report["faces"] == 20_000 and len(report["textures_found"]) == 1 and not report["textures_missing"]
+    assert report["hole_fraction"] == 0.0 and report["footprint_area_m2"] == pytest.approx(600.0**2, rel=1e-3)
+    assert report["max_full_view_altitude_m"]["tilt_22.5"] > 2 * 51.0
+
+
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Positions, texcoords and the (v, vt) index triples of every triangle, straight from the text."""
     v, vt, fv, ft = [], [], [], []
