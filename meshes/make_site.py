@@ -37,6 +37,7 @@ SLOT_PX = PATCH_PX + 2 * BORDER_PX  # 512
 SLOTS = 4  # slots per atlas side: 16 patches
 ATLAS_PX = SLOT_PX * SLOTS  # 2048
 JPEG_QUALITY = 88
+SEED = 20261222
 HERE = Path(__file__).resolve().parent
 NAME = "demo_site"
 
@@ -477,7 +478,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=HERE, help="folder to write into (default: meshes/)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(20261222)
+    rng = np.random.default_rng(SEED)
     height = heightfield(rng)
     slot, turn, flip = layout(rng)
     write_obj(args.out, height, slot, turn, flip)

@@ -25,12 +25,23 @@ def make_site():
     return module
 
 
+def test_the_script_writes_the_committed_mesh(tmp_path):
+    """The OBJ and MTL as ``make_site.main`` writes them (its first steps: the atlas is drawn last)."""
+    site = make_site()
+    rng = np.random.default_rng(site.SEED)
+    height = site.heightfield(rng)
+    site.write_obj(tmp_path, height, *site.layout(rng))
+    for name in ("demo_site.obj", "demo_site.mtl"):
+        assert (tmp_path / name).read_bytes() == (REPO / "meshes" / name).read_bytes(), name
+    total = sum((REPO / "meshes" / n).stat().st_size for n in ("demo_site.obj", "demo_site.mtl", "demo_site.jpg"))
+    assert total < 6e6  # small in the repository
+
+
+@pytest.mark.slow  # no Blender, but 7-17 s of FFTs on 2 cores
 def test_the_script_writes_the_committed_files(tmp_path):
     make_site().main(["--out", str(tmp_path)])
     for name in ("demo_site.obj", "demo_site.mtl", "demo_site.jpg"):
         assert (tmp_path / name).read_bytes() == (REPO / "meshes" / name).read_bytes(), name
-    total = sum((REPO / "meshes" / n).stat().st_size for n in ("demo_site.obj", "demo_site.mtl", "demo_site.jpg"))
-    assert total < 6e6  # small in the repository
 
 
 def test_inspect_says_the_paper_recipe_fits(tmp_path):
@@ -103,7 +114,7 @@ def test_cells_of_a_field_join_without_a_seam():
     """Across an edge between two cells of one field the atlas, read through each cell's UVs, shows the
     same texture (the patches are periodic and share their border); across a field's edge it need not."""
     site = make_site()
-    rng = np.random.default_rng(20261222)
+    rng = np.random.default_rng(site.SEED)
     site.heightfield(rng)
     slot, turn, flip = site.layout(rng)
     atlas = cv2.imread(str(SITE.with_suffix(".jpg")))[::-1].astype(np.float32)  # row 0: v = 0
