@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,9 +20,11 @@ from synthgen.geodesy import ALTITUDE_REFERENCES
 from synthgen.lidar import T_CAM_FROM_LIDAR, LidarModel
 from synthgen.lidar import load_model as load_lidar_model
 from synthgen.radar import T_CAM_FROM_RADAR, RadarModel, load_model
-from synthgen.refine import RefineSettings
 from synthgen.rigid import check_rigid
 from synthgen.yamlfile import read_yaml
+
+if TYPE_CHECKING:
+    from synthgen.refine import RefineSettings
 
 # The paper's camera: a 4.1439 mm lens on a 4.968 x 3.726 mm sensor, at 640 x 480 pixels.
 PAPER_FOCAL_MM = 4.1439
@@ -212,7 +214,7 @@ class RenderConfig:
         lidar_of(self)
         self._validate_blur()
         self._validate_sequence()
-        if RefineSettings.of(self.refine_poses, self.refine_max) is not None and not self.poses:
+        if self.refinement() is not None and not self.poses:
             raise SynthgenError(
                 "--refine-poses registers a twin's shots to their photos: it needs --poses (a flight with photos)"
             )
@@ -371,6 +373,14 @@ class RenderConfig:
         if self.at is not None and self.at not in AT_CHOICES:
             raise SynthgenError(f"--at must be one of {', '.join(AT_CHOICES)}, got {self.at!r}")
 
+    def refinement(self) -> RefineSettings | None:
+        """--refine-poses's settings, checked (None: off)."""
+        if not self.refine_poses and self.refine_max is None:
+            return None
+        from synthgen.refine import RefineSettings  # OpenCV's features: imported only for a job that refines
+
+        return RefineSettings.of(self.refine_poses, self.refine_max)
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         for key in ("anchor", "camera_mount", "span"):
@@ -411,7 +421,7 @@ class RenderConfig:
             d.pop("strict")
         if not d["texture_gsd"]:  # datasets that do not record it keep the records they had before
             d.pop("texture_gsd")
-        refine = RefineSettings.of(self.refine_poses, self.refine_max)
+        refine = self.refinement()
         d.pop("refine_max")
         if refine is None:  # twins made without refinement keep their records
             d.pop("refine_poses")

@@ -31,7 +31,7 @@ from synthgen.gsd import gsd_of
 from synthgen.mesh import Mesh
 from synthgen.raycast import RayCaster
 from synthgen.records import SimulatedCamera, SimulatedLidar, SimulatedRadar, frame_members, twin_meta
-from synthgen.refine import Refinement, RefineSettings, Round, next_pose
+from synthgen.refine import Refinement, Round, next_pose
 from synthgen.render.session import Frame
 from synthgen.rolling import RollingShutter
 from synthgen.sfm import Placement, Reconstruction, Shot, read_poses
@@ -231,7 +231,7 @@ class FlightSource:
         self.lidar = SimulatedLidar.of(config)
         self.gsd = gsd_of(config, mesh, self.caster)  # None unless --texture-gsd
         self.rolling = RollingShutter.of(config)
-        self.refine = RefineSettings.of(config.refine_poses, config.refine_max)
+        self.refine = config.refinement()
         self.refined: dict[int, Refinement] = {}  # a shot's finished refinement, until its frame is encoded
         self._photos: dict[int, np.ndarray | None] = {}  # a refined shot's photo (8 bits), while it is refined
         el = math.radians(config.sun_elevation if config.sun_elevation is not None else SUN_ELEVATION_DEG)
