@@ -6,8 +6,8 @@
 The jobs (small, a few seconds each on two cores): the demo's stills; a radtan lens with normals, radar and
 LiDAR; a random flight with flow, an IMU and LiDAR; camera effects with the texture GSD; a twin of the first
 job's shots (exported as poses.csv and rendered through --poses). Each job runs as ``python -m synthgen``, so
-the synthgen that is imported decides (``PYTHONPATH=OTHER_CHECKOUT`` renders with another version: run from
-a folder that holds no ``synthgen`` package). Listed: every member of every shard, the manifest and the
+the synthgen that is imported decides (``PYTHONPATH=OTHER_CHECKOUT`` renders with another version; the jobs
+run inside OUT_DIR, which holds no ``synthgen`` package). Listed: every member of every shard, the manifest and the
 recorded settings (``.synthgen/settings.json``, which decides whether an old dataset resumes).
 """
 
@@ -34,17 +34,18 @@ JOBS: dict[str, list[str]] = {
 }
 
 
-def synthgen(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "synthgen", *args, "--quiet"], check=True)
-
-
 def render(out: Path) -> None:
+    """The jobs, run in ``out`` with paths relative to it: the twin's record names its poses file as given,
+    so two versions' folders compare byte for byte."""
     out.mkdir(parents=True, exist_ok=True)
+
+    def synthgen(*args: str) -> None:
+        subprocess.run([sys.executable, "-m", "synthgen", *args, "--quiet"], check=True, cwd=out)
+
     for name, args in JOBS.items():
-        synthgen("render", "--mesh", str(DEMO), *args, "--out", str(out / name))
-    synthgen("export", str(out / "demo"), "--format", "folder", "--out", str(out / "demo_export"))
-    poses = out / "demo_export" / "poses.csv"
-    synthgen("render", "--mesh", str(DEMO), "--poses", str(poses), "--out", str(out / "twin"))
+        synthgen("render", "--mesh", str(DEMO), *args, "--out", name)
+    synthgen("export", "demo", "--format", "folder", "--out", "demo_export")
+    synthgen("render", "--mesh", str(DEMO), "--poses", "demo_export/poses.csv", "--out", "twin")
     lines = []
     for name in [*JOBS, "twin"]:
         d = out / name
