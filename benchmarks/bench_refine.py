@@ -7,7 +7,7 @@ its poses off by 0.1-0.5 m and 0.1-0.5 deg).
 Prints, per shot, the SfM pose's error and the refined pose's against the truth, the registration before
 and after and the rounds; then the job's time with and without refinement (the same shots, one worker), and
 the host's CPU time of one round's estimate (features, PnP, the direct alignment) on one core, measured
-in this process on the twin's first render.
+in this process on the twin's first render (the photo's features, the first round, a later round).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from synthgen.camera import Distortion, Intrinsics  # noqa: E402
 from synthgen.dataset.reader import open_dataset  # noqa: E402
-from synthgen.refine import RefineSettings, estimate  # noqa: E402
+from synthgen.refine import Photo, RefineSettings, _dense, estimate  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 from tests.hard_twins import make_hard_twin, pose_error  # noqa: E402
 
@@ -78,15 +78,29 @@ def main() -> None:
         d = s.meta["distortion"]
         intr = Intrinsics(*SIZE[:2], s.K[0, 0], s.K[1, 1], s.K[0, 2], s.K[1, 2],
                           distortion=Distortion(d["model"], tuple(d["coeffs"])))  # fmt: skip
-        cpu = []
-        for _ in range(3):
-            t0 = time.process_time()
-            estimate(s.photo, s.rgb, s.depth, intr, s.T_world_from_cam, s.T_world_from_cam, RefineSettings())
-            cpu.append(time.process_time() - t0)
-        rounds = np.mean([m.meta["refinement"]["rounds"] for m in open_dataset(root / "refined").iter_samples()])
+
+        def cpu_s(fn) -> float:  # the least of three calls' CPU time, one core
+            times = []
+            for _ in range(3):
+                t0 = time.process_time()
+                fn()
+                times.append(time.process_time() - t0)
+            return min(times)
+
+        T = s.T_world_from_cam
+        photo_s = cpu_s(lambda: Photo.of(s.photo))
+        photo = Photo.of(s.photo)
+        first_s = cpu_s(lambda: estimate(photo, s.rgb, s.depth, intr, T, T, RefineSettings()))
+        near = next(iter(open_dataset(root / "refined").iter_samples()))  # a render at the refined pose
+        T_near, T_sfm = near.T_world_from_cam, np.asarray(near.meta["T_world_from_cam_sfm"])
+        later_s = cpu_s(lambda: _dense(photo.rgb, near.rgb, near.depth, intr, T_near, T_near, T_sfm, RefineSettings()))
+        metas = [m.meta["refinement"] for m in open_dataset(root / "refined").iter_samples()]
+        estimates = np.mean([min(r["rounds"], RefineSettings().rounds) for r in metas])
+        per_shot = photo_s + first_s + (estimates - 1) * later_s
         print(
-            f"one round's estimate: {min(cpu):.3f} s of CPU (min of 3, one core); {rounds:.1f} rounds per shot on "
-            f"average: {rounds * min(cpu):.2f} s of CPU per shot beside its {rounds:.1f} extra renders"
+            f"host CPU, one core: the photo's features {photo_s:.3f} s, the first round's estimate (features, "
+            f"PnP, direct) {first_s:.3f} s, each later round's (direct) {later_s:.3f} s; {estimates:.1f} "
+            f"estimates per shot on average: {per_shot:.2f} s per shot beside its renders"
         )
 
 

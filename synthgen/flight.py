@@ -31,7 +31,7 @@ from synthgen.gsd import gsd_of
 from synthgen.mesh import Mesh
 from synthgen.raycast import RayCaster
 from synthgen.records import SimulatedCamera, SimulatedLidar, SimulatedRadar, frame_members, twin_meta
-from synthgen.refine import Refinement, Round, next_pose
+from synthgen.refine import Photo, Refinement, Round, next_pose
 from synthgen.render.session import Frame
 from synthgen.rolling import RollingShutter
 from synthgen.sfm import Placement, Reconstruction, Shot, read_poses
@@ -233,7 +233,7 @@ class FlightSource:
         self.rolling = RollingShutter.of(config)
         self.refine = config.refinement()
         self.refined: dict[int, Refinement] = {}  # a shot's finished refinement, until its frame is encoded
-        self._photos: dict[int, np.ndarray | None] = {}  # a refined shot's photo (8 bits), while it is refined
+        self._photos: dict[int, Photo | None] = {}  # a refined shot's photo and its features, while it is refined
         el = math.radians(config.sun_elevation if config.sun_elevation is not None else SUN_ELEVATION_DEG)
         az = math.radians(config.sun_azimuth if config.sun_azimuth is not None else SUN_AZIMUTH_DEG)
         self.sun = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
@@ -257,14 +257,15 @@ class FlightSource:
             return None
         if pose.index not in self._photos:
             path = photo_path(pose.shot, self.config)
-            self._photos[pose.index] = None if path is None else eight_bit(photo_member(path, pose.intrinsics)[2])
+            rgb = None if path is None else eight_bit(photo_member(path, pose.intrinsics)[2])
+            self._photos[pose.index] = None if rgb is None else Photo.of(rgb)
         photo = self._photos[pose.index]
         if photo is None:
             return None
         state = pose.refinement or Refinement(pose.T_local_from_cam)
         if not state.final:
             depth = surface_depth(frame.depth)
-            this = Round(pose.T_local_from_cam, align(photo, frame.rgb, depth > 0))
+            this = Round(pose.T_local_from_cam, align(photo.rgb, frame.rgb, depth > 0))
             state, T_next = next_pose(state, this, photo, frame.rgb, depth, pose.intrinsics, self.refine)
             if T_next is not None:
                 return dataclasses.replace(pose, attempt=pose.attempt + 1, T_local_from_cam=T_next, refinement=state)

@@ -53,6 +53,7 @@ CONVERGED_M, CONVERGED_DEG = 0.002, 0.005  # an estimate that moves the pose les
 DENSE_SIGMA_PX, DENSE_WINDOW_PX, DENSE_STRIDE, DENSE_MARGIN_PX = 2.0, 15, 2, 8
 DENSE_MIN_TEXTURE, DENSE_MIN_PIXELS, DENSE_ITERATIONS, DENSE_STEP = 0.5, 500, 20, 1e-6
 REMAP_ROW = 1024
+DENSE_DONE = 1e-5  # a Gauss-Newton step that lowers the cost by less than this share of it: converged
 DEPTH_AGREE = 0.01  # a feature's 2 x 2 depth neighbourhood within 1 %: one surface, no depth edge
 
 
@@ -212,35 +213,76 @@ def _dense(
         return intr.project((X - (c_sfm + x[3:])) @ (R_sfm @ _rotation(x[:3])))
 
     x = np.concatenate([_rotvec(R_sfm.T @ T_start[:3, :3]), T_start[:3, 3] - c_sfm])
+    uv = project(x)
+    inside = (uv[:, 0] > 3) & (uv[:, 1] > 3) & (uv[:, 0] < w - 4) & (uv[:, 1] < h - 4)  # the pixels, fixed
+    if inside.sum() < DENSE_MIN_PIXELS:
+        return T_start
+    X, ref = X[inside], ref[inside]
+    design = np.column_stack([ref, np.ones(len(ref))])
+
+    def residuals(uv: np.ndarray) -> np.ndarray:
+        """The photo's grey levels at ``uv`` less the render's under their best affine brightness."""
+        grey = _bilinear(Np, uv)
+        a, b = np.linalg.lstsq(design, grey, rcond=None)[0]
+        return grey - (a * ref + b)
+
+    def cost(x: np.ndarray, r: np.ndarray) -> float:  # Huber on r / sigma, plus the prior
+        z = np.abs(r) / sigma
+        c = HUBER_SIGMAS
+        return float(np.where(z <= c, 0.5 * z * z, c * z - 0.5 * c * c).sum() + 0.5 * (prior * x * x).sum())
+
+    uv = project(x)
+    r = residuals(uv)
+    sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-6)  # the scale, fixed: one cost to descend
+    f = cost(x, r)
     for _ in range(DENSE_ITERATIONS):
-        uv = project(x)
-        inside = (uv[:, 0] > 1) & (uv[:, 1] > 1) & (uv[:, 0] < w - 2) & (uv[:, 1] < h - 2)
-        if inside.sum() < DENSE_MIN_PIXELS:
-            return T_start
-        grey, Gx, Gy = (_bilinear(img, uv[inside]) for img in (Np, gx, gy))
-        a, b = np.linalg.lstsq(np.column_stack([ref[inside], np.ones(len(grey))]), grey, rcond=None)[0]
-        r = grey - (a * ref[inside] + b)
+        Gx, Gy = _bilinear(gx, uv), _bilinear(gy, uv)
         J = np.empty((len(r), 6))
         for k in range(6):  # d(pixel)/d(parameter) by forward differences: the lens model as it projects
             dx = np.zeros(6)
             dx[k] = DENSE_STEP
-            duv = (project(x + dx)[inside] - uv[inside]) / DENSE_STEP
+            duv = (project(x + dx) - uv) / DENSE_STEP
             J[:, k] = Gx * duv[:, 0] + Gy * duv[:, 1]
-        sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-6)
         weight = np.minimum(1.0, HUBER_SIGMAS * sigma / np.maximum(np.abs(r), 1e-12)) / sigma**2
-        H = (J * weight[:, None]).T @ J + np.diag(prior)
-        g = (J * weight[:, None]).T @ r + prior * x
-        step = -np.linalg.solve(H, g)
-        x = x + step
-        if np.abs(step[:3]).max() < 1e-7 and np.abs(step[3:]).max() < 1e-5:
+        step = -np.linalg.solve((J * weight[:, None]).T @ J + np.diag(prior), (J * weight[:, None]).T @ r + prior * x)
+        for _halving in range(4):  # a step that does not lower the cost is halved, then given up
+            uv_new = project(x + step)
+            r_new = residuals(uv_new)
+            f_new = cost(x + step, r_new)
+            if f_new < f:
+                break
+            step = step / 2
+        else:
+            break
+        x, uv, r, converged = x + step, uv_new, r_new, f - f_new < DENSE_DONE * f
+        f = f_new
+        if converged:
             break
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R_sfm @ _rotation(x[:3]), c_sfm + x[3:]
     return T
 
 
+@dataclass(frozen=True)
+class Photo:
+    """A shot's photo (8 bits, RGB) and its SIFT features, found once for all its rounds."""
+
+    rgb: np.ndarray
+    keypoints: np.ndarray  # (N, 2) pixels
+    descriptors: np.ndarray | None
+
+    @classmethod
+    def of(cls, rgb: np.ndarray) -> Photo:
+        kp, des = _sift().detectAndCompute(_grey(rgb), np.full(rgb.shape[:2], 255, np.uint8))
+        return cls(rgb, np.array([k.pt for k in kp], dtype=np.float64).reshape(-1, 2), des)
+
+
+def _sift() -> cv2.SIFT:
+    return cv2.SIFT.create(nfeatures=SIFT_FEATURES)
+
+
 def estimate(
-    photo: np.ndarray,
+    photo: Photo,
     render: np.ndarray,
     depth: np.ndarray,
     intr: Intrinsics,
@@ -249,17 +291,17 @@ def estimate(
     s: RefineSettings,
 ) -> Estimate:
     """The photo's camera pose from features matched against the render at ``T_local_from_cam`` (the
-    render's and depth's pose), regularised towards ``T_sfm``; both in the mesh's local frame."""
-    sift = cv2.SIFT.create(nfeatures=SIFT_FEATURES)
+    render's and depth's pose), regularised towards ``T_sfm``, then aligned directly; both in the mesh's
+    local frame."""
     valid = (depth > 0).astype(np.uint8)
     mask = cv2.erode(valid, np.ones((2 * EDGE_PX + 1, 2 * EDGE_PX + 1), np.uint8))
-    kp_p, des_p = sift.detectAndCompute(_grey(photo), np.full(photo.shape[:2], 255, np.uint8))
-    kp_r, des_r = sift.detectAndCompute(_grey(render), mask)
-    if des_p is None or des_r is None or len(kp_p) < 2 or len(kp_r) < 2:
+    kp_r, des_r = _sift().detectAndCompute(_grey(render), mask)
+    des_p = photo.descriptors
+    if des_p is None or des_r is None or len(des_p) < 2 or len(kp_r) < 2:
         return Estimate(None, 0, 0, "no features to match between photo and render")
     pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(des_p, des_r, k=2)
     good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < RATIO * m[1].distance]
-    uv_p = np.array([kp_p[m.queryIdx].pt for m in good], dtype=np.float64).reshape(-1, 2)
+    uv_p = photo.keypoints[[m.queryIdx for m in good]].reshape(-1, 2)
     uv_r = np.array([kp_r[m.trainIdx].pt for m in good], dtype=np.float64).reshape(-1, 2)
     has_point, X_cam = _render_points(uv_r, depth, intr)
     uv_p, X_cam = uv_p[has_point], X_cam[has_point]
@@ -290,7 +332,7 @@ def estimate(
     T_start = T_local_from_cam @ np.linalg.inv(T_photo_from_render)
     X_local = X_cam[idx] @ T_local_from_cam[:3, :3].T + T_local_from_cam[:3, 3]
     T = _regularised(X_local, rays[idx], T_start, T_sfm, f_px, s)
-    return Estimate(_dense(photo, render, depth, intr, T_local_from_cam, T, T_sfm, s), len(uv_p), n_in)
+    return Estimate(_dense(photo.rgb, render, depth, intr, T_local_from_cam, T, T_sfm, s), len(uv_p), n_in)
 
 
 @dataclass(frozen=True)
@@ -347,7 +389,7 @@ def _registration(a: Alignment) -> dict[str, object]:
 def next_pose(
     state: Refinement,
     this: Round,
-    photo: np.ndarray,
+    photo: Photo,
     render: np.ndarray,
     depth: np.ndarray,
     intr: Intrinsics,
@@ -360,7 +402,14 @@ def next_pose(
     ``target_px``."""
     rounds = (*state.rounds, this)
     done = len(rounds) > s.rounds
-    est = None if done else estimate(photo, render, depth, intr, this.T_local_from_cam, state.T_sfm, s)
+    est = None
+    if done:
+        pass
+    elif len(rounds) == 1:  # the first: features, PnP, then the direct alignment
+        est = estimate(photo, render, depth, intr, this.T_local_from_cam, state.T_sfm, s)
+    else:  # the render now lies within a fraction of a pixel of the photo: the direct alignment alone
+        T = _dense(photo.rgb, render, depth, intr, this.T_local_from_cam, this.T_local_from_cam, state.T_sfm, s)
+        est = Estimate(T, 0, rounds[0].inliers)
     if est is not None:
         rounds = (*rounds[:-1], Round(this.T_local_from_cam, this.alignment, est.inliers))
     state = Refinement(state.T_sfm, rounds)
