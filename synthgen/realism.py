@@ -11,10 +11,26 @@ The gap (``shot_figures``), on pixels with depth only (a twin writes depth 0 whe
 
 The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, on the fitting shots:
 
+- refusals a user can act on: under ``MIN_VALID_SHARE`` (20 %) of the pixels with depth, or under half
+  that lined up with their photos after registration, is one line saying so;
+- registration (``register_shot``): a real twin's renders are off their photos by a few pixels (its
+  poses' errors), differently per shot. Dense optical flow (OpenCV's DIS, photo to render and back, on
+  smoothed, histogram-equalised luminance) warps each render onto its photo where it brings the two
+  closer (their mean squared difference down by 20 % or more) and the median flow is 1 px or more; the
+  pixels whose two flows disagree by 0.5 px or more (occlusions, parallax) leave the fit. A shot within
+  that is fitted as it is (noise, vignetting and flat regions give the flow up to half a pixel of its own);
+
 1. exposure, white balance, response (a gamma) and vignetting (k1, k2) together: non-linear least
-   squares of the photo against (g_c V(r) L)^(1/gamma) on flat pixels (the render within 2 codes over a
-   5 x 5 window, so that blur hardly moves them), L the render's linear light;
-2. blur: the Gaussian sigma that minimises the photo's squared difference from the blurred prediction;
+   squares of the photo against (g_c V(r) L)^(1/gamma), L the render's linear light, on flat pixels (the
+   render within 2 codes over a 5 x 5 window, so that blur hardly moves them) where at least 4 % of the
+   valid pixels are flat and no render was warped; otherwise (a photogrammetry render is textured
+   everywhere) on local means (``_block_data``): the photo's mean over each wholly valid, lined-up,
+   unclipped 15 x 15 block against the model's mean over the block's render pixels (the mean of the
+   response of a texture, not the response of its mean; a residual misregistration of a pixel or two
+   moves a block's mean little);
+2. blur: where the fitted prediction (no noise, no blur) is blurrier than the photos (``sharpness_ratio``
+   under 1: the mesh's texture limits it), none is fitted: 0, and a note says so. Otherwise the Gaussian
+   sigma that minimises the photo's squared difference from the blurred prediction;
 3. noise: on flat pixels, the residual's variance per level of linear signal against what a, b of the
    Poisson-Gaussian law give after the response, quantisation and the blur (the response's moments
    over the 256 deviates the camera draws; the blur divides the variance by the sum of its squared
@@ -68,6 +84,13 @@ ROUNDING_VAR = 1.0 / (12 * 255.0**2)  # the variance rounding to 8 bits adds (fu
 JPEG_NOISE_ROUNDS = 5  # simulated corrections of the noise fit on JPEG photos
 JPEG_NOISE_RELAX = 1.5  # over-relaxed in log space: the plain correction converges slowly
 JPEG_MAX_CHANGE = 10.0  # the correction's bound: a JPEG changes the noise's variance at most tenfold
+MIN_VALID_SHARE = 0.2  # fit-camera needs this share of the fitting shots' pixels with depth
+REGISTERED_PX = 1.0  # a shot whose median flow to its photo is under this is taken as registered as it is
+WARP_GAIN = 0.8  # and warped only where that brings the images closer: their mean squared difference by 20 %
+FLOW_SMOOTH_PX = 1.5  # the images' smoothing before the flow (Gaussian sigma)
+CONSISTENT_PX = 0.5  # a registered pixel's forward and backward flows agree within this
+MIN_FLAT_SHARE = 0.04  # under this share of flat valid pixels the photometry is fitted on local means
+MEAN_WINDOW = 15  # the local means' blocks (px): a few px of misregistration barely move their means
 
 
 def _deviates() -> tuple[np.ndarray, np.ndarray]:
@@ -194,10 +217,65 @@ def read_shots(root: str | Path) -> tuple[list[Shot], int]:
     return shots, int(ds.manifest.get("seed", 0))
 
 
+# ------------------------------------------------------------------------------------- registration
+@dataclass(frozen=True)
+class Registration:
+    """How far a shot's render was off its photo: the median and 90th percentile of the dense flow from
+    photo to render over the valid pixels (px), and the share of its pixels that line up once the render is
+    warped onto the photo (forward and backward flows agree within ``CONSISTENT_PX``, depth valid)."""
+
+    index: int
+    median_px: float
+    p90_px: float
+    registered_share: float
+    warped: bool
+
+
+def _equalised_gray(rgb: np.ndarray) -> np.ndarray:
+    """Luminance, histogram-equalised, smoothed (noise and JPEG blocks do not move the flow)."""
+    gray = cv2.equalizeHist(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY))
+    return cv2.GaussianBlur(gray, (0, 0), FLOW_SMOOTH_PX)
+
+
+def register_shot(shot: Shot) -> tuple[Shot, Registration]:
+    """The shot with its render warped onto its photo by dense optical flow (OpenCV's DIS on both images'
+    histogram-equalised luminance, which the camera's gains and response do not move), and its valid
+    pixels cut to those that line up: a twin's poses are off by a few pixels, and differently per shot.
+    A shot already within ``REGISTERED_PX`` (median), or one the warp brings no closer (the flow of noise
+    and of flat regions), is returned as it is."""
+    gp, gr = _equalised_gray(shot.photo), _equalised_gray(shot.render)
+    dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    empty = np.zeros((*gp.shape, 2), np.float32)  # the stubs want an array for the flow's initial value
+    fwd = np.asarray(dis.calc(gp, gr, empty.copy()))  # photo(x) ~ render(x + fwd(x))
+    bwd = np.asarray(dis.calc(gr, gp, empty.copy()))
+    h, w = gp.shape
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    mx, my = xs + fwd[..., 0], ys + fwd[..., 1]
+    mag = np.hypot(fwd[..., 0], fwd[..., 1])[shot.valid]
+    median, p90 = (float(np.median(mag)), float(np.percentile(mag, 90))) if mag.size else (0.0, 0.0)
+    if median < REGISTERED_PX:
+        return shot, Registration(shot.index, median, p90, float(shot.valid.mean()), False)
+    moved = cv2.remap(gr, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    before = float(((gp.astype(np.float32) - gr)[shot.valid] ** 2).mean())
+    after = float(((gp.astype(np.float32) - moved)[shot.valid] ** 2).mean())
+    if after > WARP_GAIN * before:  # the flow is the noise's and flat regions', not a misregistration
+        return shot, Registration(shot.index, median, p90, float(shot.valid.mean()), False)
+    back = cv2.remap(bwd, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    agree = np.hypot(*(fwd + back).transpose(2, 0, 1)) < CONSISTENT_PX
+    moved_valid = cv2.remap(shot.valid.astype(np.uint8), mx, my, cv2.INTER_NEAREST, borderValue=(0,))
+    kept = cv2.erode(moved_valid, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=(0,))
+    inside = (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
+    ok = (kept > 0) & agree & inside
+    render = cv2.remap(shot.render, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+    warped = dataclasses.replace(shot, render=render, valid=ok)
+    return warped, Registration(shot.index, median, p90, float(ok.mean()), True)
+
+
 # -------------------------------------------------------------------------------------------- the fit
 @dataclass
 class _Data:
-    """The fitting shots' flat pixels, per channel value: linear render, radius^2, photo, channel."""
+    """What the photometric fit compares, per channel value: the linear render and radius^2 of its pixels
+    (a row each: one flat pixel, or the pixels of one block), the photo's mean over them, the channel."""
 
     L: np.ndarray
     r2: np.ndarray
@@ -221,18 +299,53 @@ def _flat_data(shots: list[Shot], window: int, rng: np.random.Generator) -> _Dat
         m = flat_mask(s.render, s.valid, window)
         r2 = normalised_radius(s.intr) ** 2
         for c in range(3):
-            Ls.append(srgb_to_linear(s.render[..., c][m] / 255.0))
+            Ls.append(srgb_to_linear(s.render[..., c][m] / 255.0)[:, None])
             Ps.append(s.photo[..., c][m] / 255.0)
-            r2s.append(r2[m])
+            r2s.append(r2[m][:, None])
             cs.append(np.full(int(m.sum()), c))
     d = _Data(*(np.concatenate(a) for a in (Ls, r2s, Ps, cs)))
-    keep = (d.L > 0.003) & (d.P > 0.01) & (d.P < 0.97)  # away from black and from saturation
+    keep = (d.L[:, 0] > 0.003) & (d.P > 0.01) & (d.P < 0.97)  # away from black and from saturation
     idx = np.flatnonzero(keep)
     if len(idx) > MAX_FIT_PIXELS:
         idx = np.sort(rng.choice(idx, MAX_FIT_PIXELS, replace=False))
-    if len(idx) < 100:
-        raise SynthgenError("too few flat pixels with depth to fit a camera (need a textured, partly uniform view)")
     return _Data(d.L[idx], d.r2[idx], d.P[idx], d.c[idx])
+
+
+def _block_data(shots: list[Shot], window: int, rng: np.random.Generator) -> _Data:
+    """The fitting shots' local means: the image cut into ``window`` x ``window`` blocks, those wholly valid,
+    lined up and unclipped kept, each with its render's linear light and radius^2 per pixel and the photo's
+    mean. The model's mean over a block's pixels is compared with the photo's, so texture (the mean of a
+    response of a texture is not the response of its mean) does not bias the fit, and a misregistration of a
+    few pixels moves a block's mean little."""
+    Ls, r2s, Ps, cs = [], [], [], []
+    for s in shots:
+        h, w = s.valid.shape
+        ny, nx = h // window, w // window
+        m = s.valid & (s.photo > 2).all(axis=2) & (s.photo < 250).all(axis=2) & (s.render > 1).all(axis=2)
+
+        def tiles(a: np.ndarray, ny: int = ny, nx: int = nx) -> np.ndarray:
+            """(blocks, window^2, ...) of an HxW(x3) array."""
+            a = a[: ny * window, : nx * window]
+            t = a.reshape(ny, window, nx, window, *a.shape[2:]).swapaxes(1, 2)
+            return t.reshape(ny * nx, window * window, *a.shape[2:])
+
+        whole = tiles(m).all(axis=1)
+        L = tiles(srgb_to_linear(s.render / 255.0))[whole]
+        P = tiles(s.photo / 255.0)[whole].mean(axis=1)
+        r2 = tiles(normalised_radius(s.intr) ** 2)[whole]
+        for c in range(3):
+            Ls.append(L[..., c])
+            Ps.append(P[:, c])
+            r2s.append(r2)
+            cs.append(np.full(len(P), c))
+    if not Ls or sum(len(p) for p in Ps) == 0:
+        return _Data(np.zeros((0, window * window)), np.zeros((0, window * window)), np.zeros(0), np.zeros(0, int))
+    d = _Data(*(np.concatenate(a) for a in (Ls, r2s, Ps, cs)))
+    most = max(1, MAX_FIT_PIXELS // (window * window))
+    if len(d.P) > most:
+        idx = np.sort(rng.choice(len(d.P), most, replace=False))
+        d = _Data(d.L[idx], d.r2[idx], d.P[idx], d.c[idx])
+    return d
 
 
 @dataclass
@@ -246,6 +359,10 @@ class Fit:
     read_noise: float = 0.0
     blur_sigma_px: float = 0.0
     jpeg_quality: int | None = None
+    sharpness_ratio: float | None = None  # the fitted prediction's (no noise, no blur) over the photos'
+    photometry_on: str = "flat pixels"  # or "local means" (textured views)
+    notes: list[str] = dataclasses.field(default_factory=list)  # what a user should know about this fit
+    registration: list[Registration] = dataclasses.field(default_factory=list)
 
     def effects(self, upto: str | None = None) -> CameraEffects:
         """The camera model, with the effects in ``EFFECT_ORDER`` up to ``upto`` only (None: all)."""
@@ -299,7 +416,8 @@ def _photometric(d: _Data, fit: Fit | None) -> Fit:
     from scipy.optimize import least_squares
 
     if fit is None:  # a start: log P = (log g_c + log V + log L) / gamma, log V ~ e1 r^2 + e2 r^4
-        A = np.column_stack([np.log(d.L), *(d.c == c for c in range(3)), d.r2, d.r2**2]).astype(np.float64)
+        Lm, r2m = d.L.mean(axis=1), d.r2.mean(axis=1)
+        A = np.column_stack([np.log(Lm), *(d.c == c for c in range(3)), r2m, r2m**2]).astype(np.float64)
         sol = np.linalg.lstsq(A, np.log(d.P), rcond=None)[0]
         s = sol[0]
         x0 = np.array([1.0 / s, *(sol[1:4] / s), sol[4] / s, sol[5] / s])
@@ -310,21 +428,13 @@ def _photometric(d: _Data, fit: Fit | None) -> Fit:
 
     def residual(x: np.ndarray) -> np.ndarray:
         gamma, lg, k1, k2 = x[0], x[1:4], x[4], x[5]
-        S = np.exp(lg)[d.c] * np.maximum(1 + k1 * d.r2 + k2 * d.r2**2, 1e-6) * d.L
-        return _expected(S, gamma, a, b) - d.P
+        S = np.exp(lg)[d.c][:, None] * np.maximum(1 + k1 * d.r2 + k2 * d.r2**2, 1e-6) * d.L
+        return _expected(S, gamma, a, b).mean(axis=1) - d.P
 
     sol = least_squares(residual, x0, x_scale="jac", method="trf")
     x = sol.x
     base = fit or Fit(np.ones(3), 2.2, (0.0, 0.0))
-    return Fit(
-        np.exp(x[1:4]),
-        float(x[0]),
-        (float(x[4]), float(x[5])),
-        base.noise_gain,
-        base.read_noise,
-        base.blur_sigma_px,
-        base.jpeg_quality,
-    )
+    return dataclasses.replace(base, gains=np.exp(x[1:4]), gamma=float(x[0]), vignetting=(float(x[4]), float(x[5])))
 
 
 def _predict(shot: Shot, fit: Fit, signal: np.ndarray | None = None) -> np.ndarray:
@@ -481,18 +591,68 @@ def _fit_noise(shots: list[Shot], fit: Fit, seed: int = 0) -> tuple[float, float
     return a, b
 
 
+def _prediction_sharpness(shots: list[Shot], fit: Fit) -> float:
+    """Gradient energy of the fitted camera's prediction (no noise, no blur) over the photos', on the
+    registered valid pixels of all shots: under 1 the render is blurrier than the photos (its texture
+    limits it), and no blur can be fitted from it."""
+    pred = sum(gradient_energy(_gray(np.clip(_predict(s, fit) * 255, 0, 255).astype(np.uint8)), s.valid) for s in shots)
+    photo = sum(gradient_energy(_gray(s.photo), s.valid) for s in shots)
+    return float(pred / photo)
+
+
+def _check_valid_share(shots: list[Shot]) -> None:
+    share = sum(int(s.valid.sum()) for s in shots) / sum(s.valid.size for s in shots)
+    if share < MIN_VALID_SHARE:
+        raise SynthgenError(
+            f"only {100 * share:.0f} % of the fitting shots' pixels have depth: fit-camera needs "
+            f"{100 * MIN_VALID_SHARE:.0f} % (a mesh that covers more of the photos, or a twin without the shots "
+            "that look past it)"
+        )
+
+
 def fit_camera(shots: list[Shot], seed: int = 0) -> Fit:
     """The camera that makes the renders of ``shots`` look most like their photos (module doc)."""
+    _check_valid_share(shots)
     rng = np.random.default_rng(seed)
-    d = _flat_data(shots, FLAT_WINDOW, rng)
+    regs = [register_shot(s) for s in shots]
+    shots = [r[0] for r in regs]
+    lined_up = sum(int(s.valid.sum()) for s in shots) / sum(s.valid.size for s in shots)
+    if lined_up < MIN_VALID_SHARE / 2:
+        off = float(np.median([r[1].median_px for r in regs]))
+        raise SynthgenError(
+            f"only {100 * lined_up:.0f} % of the fitting shots' pixels line up with their photos (the renders "
+            f"are off by {off:.1f} px in the median): check the twin's poses and lens"
+        )
+    flat = d = _flat_data(shots, FLAT_WINDOW, rng)
+    valid = sum(int(s.valid.sum()) for s in shots)
+    on = "flat pixels"
+    warped = any(r[1].warped for r in regs)
+    if warped or len(flat.P) < max(100, 3 * MIN_FLAT_SHARE * valid):  # textured or misregistered: local means
+        d, on = _block_data(shots, MEAN_WINDOW, rng), "local means"
+        if len(d.P) < 30:
+            raise SynthgenError(
+                f"too few {MEAN_WINDOW} x {MEAN_WINDOW} px blocks with depth, lined up with their photos and "
+                "unclipped, to fit a camera: fit more shots, or a twin whose mesh covers more of each photo"
+            )
     qualities = [q for q in (jpeg_quality_of(s.photo_jpeg) for s in shots if s.photo_jpeg) if q is not None]
     fit = _photometric(d, None)
+    fit.photometry_on = on
+    fit.registration = [r[1] for r in regs]
     fit.jpeg_quality = int(np.median(qualities)) if qualities else None
+    fit.sharpness_ratio = _prediction_sharpness(shots, fit)
+    blur = fit.sharpness_ratio >= 1.0
+    if not blur:
+        fit.notes.append(
+            f"the renders are blurrier than the photos (sharpness {fit.sharpness_ratio:.2f}: the mesh's texture "
+            "limits them): blur left at 0, the other effects fitted; the noise fitted is what the photos hold "
+            "at the finest scale beyond the render: their noise after the camera's own blur, and any fine "
+            "texture the mesh lacks"
+        )
     for _ in range(2):
-        fit.blur_sigma_px = _fit_blur(shots, fit)
+        fit.blur_sigma_px = _fit_blur(shots, fit) if blur else 0.0
         fit.noise_gain, fit.read_noise = _fit_noise(shots, fit, seed)
         fit = _photometric(d, fit)
-    fit.blur_sigma_px = _fit_blur(shots, fit)
+    fit.blur_sigma_px = _fit_blur(shots, fit) if blur else 0.0
     fit.noise_gain, fit.read_noise = _fit_noise(shots, fit, seed)
     return fit
 
@@ -549,6 +709,17 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     fx = fit.effects()
     Path(args.out).write_text(effects_yaml(fx))
     print(f"fitted on {len(fitting)} shots, {len(held)} held out; wrote {args.out}:")
+    warped = [r for r in fit.registration if r.warped]
+    if warped:
+        offs = ", ".join(f"{r.median_px:.1f}" for r in warped)
+        share = np.mean([r.registered_share for r in warped])
+        print(
+            f"{len(warped)} renders were off their photos (median flow {offs} px): warped onto them, "
+            f"{100 * share:.0f} % of their pixels lined up and fitted"
+        )
+    print(f"photometry fitted on {fit.photometry_on}; sharpness of the fitted render {fit.sharpness_ratio:.2f}")
+    for note in fit.notes:
+        print(f"note: {note}")
     print(effects_yaml(fx).rstrip())
     print("gap on the held-out shots (SSIM 1 and CIEDE2000 0 are a perfect match; sharpness 1 matches):")
     for name, total in narrowing(fit, held, seed):

@@ -39,6 +39,8 @@ ALTITUDE_M = (11.0, 16.0)  # 3.7 to 5.3 cm per pixel
 TILT_DEG = 12.0
 POSITION_ERROR_M = (0.1, 0.5)
 ANGLE_ERROR_DEG = (0.1, 0.5)
+SMALL_POSITION_ERROR_M = (0.005, 0.02)  # as after pose refinement: 0.1-0.5 px here
+SMALL_ANGLE_ERROR_DEG = (0.005, 0.02)
 LENSES = {
     "pinhole": {"model": "none", "coeffs": []},
     "radtan": {"model": "radtan", "coeffs": [-0.12, 0.03, 0.0008, -0.0006]},
@@ -151,12 +153,17 @@ def true_poses(n: int, seed: int) -> list[np.ndarray]:
     return poses
 
 
-def perturbed(T: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+def perturbed(
+    T: np.ndarray,
+    rng: np.random.Generator,
+    position_error_m: tuple[float, float] = POSITION_ERROR_M,
+    angle_error_deg: tuple[float, float] = ANGLE_ERROR_DEG,
+) -> tuple[np.ndarray, float, float]:
     """(T moved by a known error, its position error in m, its angle error in deg): a random direction and
-    a random axis, each of a magnitude uniform in POSITION_ERROR_M and ANGLE_ERROR_DEG."""
+    a random axis, each of a magnitude uniform in ``position_error_m`` and ``angle_error_deg``."""
     dt = rng.normal(size=3)
-    dt *= rng.uniform(*POSITION_ERROR_M) / np.linalg.norm(dt)
-    angle = rng.uniform(*ANGLE_ERROR_DEG)
+    dt *= rng.uniform(*position_error_m) / np.linalg.norm(dt)
+    angle = rng.uniform(*angle_error_deg)
     out = T.copy()
     out[:3, :3] = rotation(rng.normal(size=3), math.radians(angle)) @ T[:3, :3]
     out[:3, 3] += dt
@@ -192,14 +199,28 @@ class HardTwin:
     lens: dict
 
 
-def make_hard_twin(folder: Path, n: int, lens: str = "pinhole", seed: int = 0) -> HardTwin:
-    """A flight of ``n`` shots: photos at the true poses through CAMERA, the SfM poses off by known errors."""
+def make_hard_twin(
+    folder: Path,
+    n: int,
+    lens: str = "pinhole",
+    seed: int = 0,
+    position_error_m: tuple[float, float] = POSITION_ERROR_M,
+    angle_error_deg: tuple[float, float] = ANGLE_ERROR_DEG,
+    photo_format: str = "png",
+) -> HardTwin:
+    """A flight of ``n`` shots: photos at the true poses through CAMERA, the SfM poses off by known errors.
+
+    ``photo_format`` "jpg" writes each photo as the camera's own JPEG file (CAMERA's quality, OpenCV's
+    libjpeg: the same pixels as "png", which holds the decoded JPEG losslessly), as real cameras do;
+    smaller errors (``SMALL_POSITION_ERROR_M``, ``SMALL_ANGLE_ERROR_DEG``) stand for poses refined
+    against the photos."""
     fine, coarse = write_sites(folder / "site")
-    names = [f"IMG_{i:04d}.png" for i in range(n)]
+    jpg = photo_format == "jpg"
+    names = [f"IMG_{i:04d}.{'jpg' if jpg else 'png'}" for i in range(n)]
     T_true = true_poses(n, seed)
     truth_csv = write_poses_csv(folder / "true.csv", names, T_true, LENSES[lens])
     camera = folder / "camera.yaml"
-    camera.write_text(yaml.safe_dump(CAMERA))
+    camera.write_text(yaml.safe_dump({k: v for k, v in CAMERA.items() if not (jpg and k == "jpeg_quality")}))
     shots = folder / "photos_render"
     done = run_cli(
         "render", "--mesh", str(fine), "--poses", str(truth_csv), "--camera-effects", str(camera),
@@ -209,12 +230,23 @@ def make_hard_twin(folder: Path, n: int, lens: str = "pinhole", seed: int = 0) -
     images = folder / "images"
     images.mkdir()
     for s in open_dataset(shots).iter_samples():
-        cv2.imwrite(str(images / s.meta["photo"]), np.ascontiguousarray(s.rgb[:, :, ::-1]))
+        quality = [cv2.IMWRITE_JPEG_QUALITY, int(CAMERA["jpeg_quality"])] if jpg else []
+        cv2.imwrite(str(images / s.meta["photo"]), np.ascontiguousarray(s.rgb[:, :, ::-1]), quality)
     rng = np.random.default_rng([seed, 1])
-    moved = [perturbed(T, rng) for T in T_true]
+    moved = [perturbed(T, rng, position_error_m, angle_error_deg) for T in T_true]
     T_sfm = [m[0] for m in moved]
     sfm_csv = write_poses_csv(folder / "sfm.csv", names, T_sfm, LENSES[lens])
     return HardTwin(coarse, sfm_csv, images, names, T_true, T_sfm, [(m[1], m[2]) for m in moved], LENSES[lens])
+
+
+def render_twin(tw: HardTwin, out: Path, poses: Path | None = None) -> Path:
+    """``synthgen render`` of the twin (its mesh at its SfM poses, or at ``poses``) beside its photos."""
+    done = run_cli(
+        "render", "--mesh", str(tw.twin_mesh), "--poses", str(poses or tw.sfm_poses), "--images", str(tw.images),
+        "--out", str(out), "--device", "cpu", "--quiet",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return out
 
 
 def pose_error(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:

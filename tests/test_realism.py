@@ -313,3 +313,112 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
         de_fitted = float(np.median(deltaE_ciede2000(lab[0], lab[2])))
         gains.append(de_plain - de_fitted)
     assert min(gains) > 0.2 and np.median(gains) > 1.0  # every shot nearer the photo; most by a unit or more
+
+
+def textured_twin_shots(n: int = 8, shift: tuple[float, float] = (2.3, -1.7), valid_rows: int = H) -> list[Shot]:
+    """A twin as photogrammetry gives one: the photo the known camera's image of a fine texture (crops of
+    the demo terrain's photo texture), the render that texture reduced 4x and enlarged again (blurrier than
+    the photo, textured everywhere) and moved by ``shift`` px (a misregistration); depth on the top
+    ``valid_rows`` rows only."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    shots = []
+    for i in range(n):
+        fine = terrain(rng)
+        photo, _ = TRUE.apply(fine, INTR, 99, i)
+        small = cv2.resize(fine, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
+        coarse = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR)
+        move = np.float32([[1, 0, shift[0]], [0, 1, shift[1]]])
+        render = cv2.warpAffine(coarse, move, (W, H), borderMode=cv2.BORDER_REFLECT)
+        valid = valid_mask()
+        valid[valid_rows:] = False
+        shots.append(Shot(i, photo, render, valid, INTR))
+    return shots
+
+
+def test_fit_on_a_textured_misregistered_twin_whose_render_is_blurrier():
+    """Few flat pixels that match, a render blurrier than its photo and 2.9 px off it: the renders are
+    warped onto their photos (the flow's median within 0.3 px of the shift), the photometry fitted on
+    local means (gains and gamma within 3 %), blur left at 0 with the sharpness ratio and a note, and the
+    held-out colour gap narrowed."""
+    shots = textured_twin_shots()
+    fitting, held = split(shots)
+    fit = fit_camera(fitting)
+    shift = float(np.hypot(2.3, -1.7))
+    assert all(r.warped and abs(r.median_px - shift) < 0.3 and r.registered_share > 0.8 for r in fit.registration)
+    assert fit.photometry_on == "local means"
+    np.testing.assert_allclose(fit.gains, 2**0.3 * np.array([1.15, 1.0, 0.85]), rtol=0.03)
+    assert fit.gamma == pytest.approx(2.0, rel=0.03)
+    assert fit.blur_sigma_px == 0.0 and fit.sharpness_ratio < 0.5
+    assert any("blurrier than the photos" in note and f"{fit.sharpness_ratio:.2f}" in note for note in fit.notes)
+    rows = dict(narrowing(fit, held, seed=0))
+    assert rows["+ vignetting"]["ciede2000_median"] < 0.6 * rows["plain render"]["ciede2000_median"]
+
+
+def test_a_twin_with_too_little_depth_is_refused_with_the_share():
+    shots = textured_twin_shots(4, valid_rows=int(0.15 * H))  # 12 % of the pixels (the corner is off too)
+    share = sum(s.valid.sum() for s in shots) / sum(s.valid.size for s in shots)
+    with pytest.raises(SynthgenError, match=rf"only {100 * share:.0f} % of the fitting shots' pixels have depth: "):
+        fit_camera(shots)
+    fit_camera(textured_twin_shots(4, valid_rows=int(0.3 * H)))  # 27 %: fitted
+
+
+@pytest.fixture(scope="module")
+def hard_twins(tmp_path_factory):
+    """Two hard twins of 8 shots (tests/hard_twins.py, JPEG photos): the SfM poses as they come (renders
+    3-8.5 px off their photos) and as refined (0.1-0.4 px)."""
+    from tests.hard_twins import SMALL_ANGLE_ERROR_DEG, SMALL_POSITION_ERROR_M, make_hard_twin, render_twin
+
+    out = {}
+    for name, errors in (("sfm", {}), ("refined", {"position_error_m": SMALL_POSITION_ERROR_M,
+                                                    "angle_error_deg": SMALL_ANGLE_ERROR_DEG})):  # fmt: skip
+        folder = tmp_path_factory.mktemp(f"hard-{name}")
+        tw = make_hard_twin(folder, 8, photo_format="jpg", **errors)
+        out[name] = render_twin(tw, folder / "twin")
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["sfm", "refined"])
+def test_fit_camera_on_a_hard_twin(hard_twins, which):
+    """Photos through tests/hard_twins.CAMERA from a 2 cm texture at the true poses, the twin a decimated
+    mesh with an 8 cm texture at poses off by known errors: gains and gamma within 3 % (measured: 0.4 %),
+    the vignetting's fall-off within 15 %, JPEG 90 read from the photos, blur 0 with the note (the render is
+    blurrier), and the held-out colour gap narrowed (by half where the poses were refined)."""
+    from tests.hard_twins import CAMERA
+
+    shots, seed = read_shots(hard_twins[which])
+    fitting, held = split(shots)
+    fit = fit_camera(fitting, seed)
+    truth = CameraEffects.from_dict(CAMERA)
+    print(f"\n{which}: gains {fit.gains} gamma {fit.gamma:.4f} vignetting {fit.vignetting} a {fit.noise_gain:.3g} "
+          f"read {fit.read_noise:.3g} sharpness {fit.sharpness_ratio:.3f}")  # fmt: skip
+    np.testing.assert_allclose(fit.gains, 2**truth.exposure_ev * np.array(truth.white_balance), rtol=0.03)
+    assert fit.gamma == pytest.approx(truth.gamma, rel=0.03)
+    r = np.array([0.5, np.hypot(160, 120) / 300.0])
+    np.testing.assert_allclose(
+        1 - vignetting_polynomial(r, fit.vignetting), 1 - vignetting_polynomial(r, truth.vignetting), rtol=0.15
+    )
+    assert fit.jpeg_quality == 90
+    assert fit.blur_sigma_px == 0.0 and fit.sharpness_ratio < 1 and fit.notes
+    assert any(r.warped for r in fit.registration) == (which == "sfm")
+    rows = dict(narrowing(fit, held, seed))
+    before, after = rows["plain render"], rows["+ jpeg"]
+    assert after["ciede2000_median"] < (0.5 if which == "refined" else 0.9) * before["ciede2000_median"]
+    assert rows["+ vignetting"]["ssim"] > before["ssim"] or which == "sfm"
+
+
+def test_fit_camera_command_says_what_it_warped_and_why_blur_is_0(tmp_path, capsys):
+    twin = write_twin(tmp_path / "twin", textured_twin_shots(4))
+    assert main(["fit-camera", str(twin), "--out", str(tmp_path / "camera.yaml")]) == 0
+    out = capsys.readouterr().out
+    import re
+
+    flows = re.search(r"3 renders were off their photos \(median flow ([\d.]+), ([\d.]+), ([\d.]+) px\): warped", out)
+    assert flows and all(abs(float(f) - np.hypot(2.3, 1.7)) < 0.3 for f in flows.groups())
+    assert "photometry fitted on local means" in out
+    assert "note: the renders are blurrier than the photos (sharpness 0." in out
+    from synthgen.camfx import load_effects
+
+    assert load_effects(str(tmp_path / "camera.yaml")).blur_sigma_px is None
