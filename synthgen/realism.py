@@ -17,7 +17,8 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
   poses' errors), differently per shot. Dense optical flow (OpenCV's DIS, photo to render and back, on
   smoothed, histogram-equalised luminance) warps each render onto its photo where it brings the two
   closer (their mean squared difference down by 20 % or more) and the median flow is 1 px or more; the
-  pixels whose two flows disagree by 0.5 px or more (occlusions, parallax) leave the fit. A shot within
+  pixels whose two flows disagree by 0.5 px or more (occlusions, parallax) leave the fit (and where that
+  is half the valid pixels or more, the flow is not trusted and the shot kept as it is). A shot within
   that is fitted as it is (noise, vignetting and flat regions give the flow up to half a pixel of its own);
 
 1. exposure, white balance, response (a gamma) and vignetting (k1, k2) together: non-linear least
@@ -28,7 +29,8 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
    unclipped 15 x 15 block against the model's mean over the block's render pixels (the mean of the
    response of a texture, not the response of its mean; a residual misregistration of a pixel or two
    moves a block's mean little);
-2. blur: where the fitted prediction (no noise, no blur) is blurrier than the photos (``sharpness_ratio``
+2. blur: where the fitted prediction (no noise, no blur) is blurrier than the photos (``sharpness_ratio``,
+   the gradient energies' ratio once both are smoothed at 1.5 px so that the photos' noise does not count,
    under 1: the mesh's texture limits it), none is fitted: 0, and a note says so. Otherwise the Gaussian
    sigma that minimises the photo's squared difference from the blurred prediction;
 3. noise: on flat pixels, the residual's variance per level of linear signal against what a, b of the
@@ -87,9 +89,11 @@ JPEG_MAX_CHANGE = 10.0  # the correction's bound: a JPEG changes the noise's var
 MIN_VALID_SHARE = 0.2  # fit-camera needs this share of the fitting shots' pixels with depth
 REGISTERED_PX = 1.0  # a shot whose median flow to its photo is under this is taken as registered as it is
 WARP_GAIN = 0.8  # and warped only where that brings the images closer: their mean squared difference by 20 %
+FLOW_AGREEING = 0.5  # nor where under this share of its valid pixels have flows that agree (small images)
 FLOW_SMOOTH_PX = 1.5  # the images' smoothing before the flow (Gaussian sigma)
 CONSISTENT_PX = 0.5  # a registered pixel's forward and backward flows agree within this
 MIN_FLAT_SHARE = 0.04  # under this share of flat valid pixels the photometry is fitted on local means
+SHARPNESS_SCALE_PX = 1.5  # the scale the render's and the photos' sharpness are compared at
 MEAN_WINDOW = 15  # the local means' blocks (px): a few px of misregistration barely move their means
 
 
@@ -241,8 +245,9 @@ def register_shot(shot: Shot) -> tuple[Shot, Registration]:
     """The shot with its render warped onto its photo by dense optical flow (OpenCV's DIS on both images'
     histogram-equalised luminance, which the camera's gains and response do not move), and its valid
     pixels cut to those that line up: a twin's poses are off by a few pixels, and differently per shot.
-    A shot already within ``REGISTERED_PX`` (median), or one the warp brings no closer (the flow of noise
-    and of flat regions), is returned as it is."""
+    A shot already within ``REGISTERED_PX`` (median), one the warp brings no closer (the flow of noise
+    and of flat regions), or one where under ``FLOW_AGREEING`` of the valid pixels' forward and backward
+    flows agree (the flow lost, as on images of some 100 px), is returned as it is."""
     gp, gr = _equalised_gray(shot.photo), _equalised_gray(shot.render)
     dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     empty = np.zeros((*gp.shape, 2), np.float32)  # the stubs want an array for the flow's initial value
@@ -266,6 +271,8 @@ def register_shot(shot: Shot) -> tuple[Shot, Registration]:
     kept = cv2.erode(moved_valid, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=(0,))
     inside = (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
     ok = (kept > 0) & agree & inside
+    if ok.sum() < FLOW_AGREEING * shot.valid.sum():  # the flow is not to be trusted: the shot as it is
+        return shot, Registration(shot.index, median, p90, float(shot.valid.mean()), False)
     render = cv2.remap(shot.render, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
     warped = dataclasses.replace(shot, render=render, valid=ok)
     return warped, Registration(shot.index, median, p90, float(ok.mean()), True)
@@ -592,11 +599,17 @@ def _fit_noise(shots: list[Shot], fit: Fit, seed: int = 0) -> tuple[float, float
 
 
 def _prediction_sharpness(shots: list[Shot], fit: Fit) -> float:
-    """Gradient energy of the fitted camera's prediction (no noise, no blur) over the photos', on the
-    registered valid pixels of all shots: under 1 the render is blurrier than the photos (its texture
-    limits it), and no blur can be fitted from it."""
-    pred = sum(gradient_energy(_gray(np.clip(_predict(s, fit) * 255, 0, 255).astype(np.uint8)), s.valid) for s in shots)
-    photo = sum(gradient_energy(_gray(s.photo), s.valid) for s in shots)
+    """Gradient energy of the fitted camera's prediction (no noise, no blur) over the photos', both smoothed
+    by a Gaussian of ``SHARPNESS_SCALE_PX`` first (the photos' noise, white, would otherwise count as
+    sharpness: a render exactly the photos' scene measured 0.89 unsmoothed), on the registered valid pixels
+    of all shots: under 1 the render is blurrier than the photos at that scale (its texture limits it),
+    and no blur can be fitted from it."""
+
+    def energy(rgb: np.ndarray, valid: np.ndarray) -> float:
+        return gradient_energy(cv2.GaussianBlur(_gray(rgb), (0, 0), SHARPNESS_SCALE_PX), valid)
+
+    pred = sum(energy(np.clip(_predict(s, fit) * 255, 0, 255).astype(np.uint8), s.valid) for s in shots)
+    photo = sum(energy(s.photo, s.valid) for s in shots)
     return float(pred / photo)
 
 
@@ -643,10 +656,10 @@ def fit_camera(shots: list[Shot], seed: int = 0) -> Fit:
     blur = fit.sharpness_ratio >= 1.0
     if not blur:
         fit.notes.append(
-            f"the renders are blurrier than the photos (sharpness {fit.sharpness_ratio:.2f}: the mesh's texture "
-            "limits them): blur left at 0, the other effects fitted; the noise fitted is what the photos hold "
-            "at the finest scale beyond the render: their noise after the camera's own blur, and any fine "
-            "texture the mesh lacks"
+            f"the renders are blurrier than the photos (sharpness {fit.sharpness_ratio:.2f} at a "
+            f"{SHARPNESS_SCALE_PX} px scale: the mesh's texture limits them): blur left at 0, the other effects "
+            "fitted; the noise fitted is what the photos hold at the finest scale beyond the render: their noise "
+            "after the camera's own blur, and any fine texture the mesh lacks"
         )
     for _ in range(2):
         fit.blur_sigma_px = _fit_blur(shots, fit) if blur else 0.0
