@@ -33,7 +33,8 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
    the gradient energies' ratio once both are smoothed at 1.5 px so that the photos' noise does not count,
    under 1: the mesh's texture limits it), none is fitted: 0, and a note says so. Otherwise the Gaussian
    sigma that minimises the photo's squared difference from the blurred prediction;
-3. noise: on flat pixels, the residual's variance per level of linear signal against what a, b of the
+3. noise: on near-flat pixels (within 6 codes over 5 x 5, or 12 or 24 where too few are), the
+   residual's variance per level of linear signal against what a, b of the
    Poisson-Gaussian law give after the response, quantisation and the blur (the response's moments
    over the 256 deviates the camera draws; the blur divides the variance by the sum of its squared
    weights, and rounds to 8 bits once more);
@@ -79,6 +80,7 @@ from synthgen.errors import SynthgenError
 FLAT_WINDOW = 5  # a pixel is flat where the render varies by at most FLAT_CODES over this window
 FLAT_CODES = 2  # 8-bit codes, every channel
 NOISE_FLAT_CODES = 6  # the noise's residual is taken against the blurred prediction: near-flat will do
+NOISE_MAX_CODES = 24  # where too few pixels are near-flat, up to this (doubling) on renders textured everywhere
 HOLDOUT_EVERY = 4  # shots i with i % 4 == 3 are held out of the fit
 MAX_FIT_PIXELS = 200_000
 NOISE_BINS = 24  # levels of linear signal the noise's variance is measured at
@@ -526,8 +528,17 @@ class _NoiseBins:
     @classmethod
     def of(cls, shots: list[Shot], fit: Fit, bins: int = NOISE_BINS) -> _NoiseBins:
         masks, preds, Ss = [], [], []
+        codes = NOISE_FLAT_CODES  # near-flat; on renders textured everywhere, as smooth as they come
+        while sum(int(flat_mask(s.render, s.valid, FLAT_WINDOW, codes).sum()) for s in shots) < 50 * bins:
+            if codes >= NOISE_MAX_CODES:
+                raise SynthgenError(
+                    f"too few pixels with depth where the renders are smooth (within {codes} codes over "
+                    f"{FLAT_WINDOW} x {FLAT_WINDOW} px) to fit the noise: fit more shots, or a twin whose mesh "
+                    "covers more of each photo"
+                )
+            codes *= 2
         for s in shots:
-            m = flat_mask(s.render, s.valid, FLAT_WINDOW, NOISE_FLAT_CODES)
+            m = flat_mask(s.render, s.valid, FLAT_WINDOW, codes)
             masks.append(m)
             S = _signal(s, fit)  # once: the prediction is made from it too
             preds.append(_camera_image(_predict(s, fit, S), fit.blur_sigma_px, fit.jpeg_quality)[m].ravel())
@@ -536,7 +547,10 @@ class _NoiseBins:
         keep = (S > 0.005) & (S < 0.9)
         S = S[keep]
         if len(S) < bins * 20:
-            raise SynthgenError("too few flat pixels with depth to fit the noise")
+            raise SynthgenError(
+                "too few smooth pixels with depth between black and saturation to fit the noise: fit more "
+                "shots, or shots exposed away from black and white"
+            )
         edges = np.quantile(S, np.linspace(0, 1, bins + 1))
         which = np.clip(np.searchsorted(edges, S, side="right") - 1, 0, bins - 1)
         level = np.array([S[which == i].mean() for i in range(bins)])

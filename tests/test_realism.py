@@ -422,3 +422,19 @@ def test_fit_camera_command_says_what_it_warped_and_why_blur_is_0(tmp_path, caps
     from synthgen.camfx import load_effects
 
     assert load_effects(str(tmp_path / "camera.yaml")).blur_sigma_px is None
+
+
+def test_a_render_with_no_near_flat_pixel_still_fits_its_noise():
+    """A render textured at every pixel (a +-4 code checkerboard over it: no 5 x 5 window within 6 codes)
+    fits its noise where it is smoothest (within 12 codes) instead of refusing."""
+    import synthgen.realism as realism
+
+    shots = []
+    board = np.where((np.add.outer(np.arange(H), np.arange(W)) % 2) == 0, 4, -4)[..., None]
+    for s in textured_twin_shots(4, shift=(0.0, 0.0)):
+        render = np.clip(s.render.astype(int) + board, 0, 255).astype(np.uint8)
+        shots.append(Shot(s.index, s.photo, render, s.valid, s.intr))
+    assert not any(realism.flat_mask(s.render, s.valid, 5, 6)[s.valid].any() for s in shots)
+    fit = fit_camera(shots)
+    assert fit.noise_gain > 0
+    np.testing.assert_allclose(fit.gains, 2**0.3 * np.array([1.15, 1.0, 0.85]), rtol=0.05)
