@@ -35,7 +35,15 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from synthgen.camfx import CameraEffects, vignetting_polynomial  # noqa: E402
-from synthgen.realism import evaluate, fit_camera, narrowing, read_shots, shot_figures, split  # noqa: E402
+from synthgen.realism import (  # noqa: E402
+    evaluate,
+    fit_camera,
+    narrowing,
+    read_shots,
+    register_shot,
+    shot_figures,
+    split,
+)
 from tests.hard_twins import (  # noqa: E402
     CAMERA,
     SMALL_ANGLE_ERROR_DEG,
@@ -112,6 +120,14 @@ def report(name: str, twin: Path) -> tuple:
             f"  {step:<26} SSIM {total['ssim']:.4f}  CIEDE2000 median {total['ciede2000_median']:5.2f}  "
             f"sharpness {total['sharpness_ratio']:.3f}"
         )
+    registered = [register_shot(s) for s in held]
+    if any(r.warped for _, r in registered):
+        print("held-out gap, the renders warped onto their photos (lined-up pixels only):")
+        for step, total in narrowing(fit, [s for s, _ in registered], seed):
+            print(
+                f"  {step:<26} SSIM {total['ssim']:.4f}  CIEDE2000 median {total['ciede2000_median']:5.2f}  "
+                f"sharpness {total['sharpness_ratio']:.3f}"
+            )
     return fit, held, seed
 
 

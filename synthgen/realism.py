@@ -48,7 +48,8 @@ The fit (``fit_camera``), in the order ``synthgen.camfx`` applies the effects, o
    say, so on JPEG photos step 3 is corrected by simulation (``_fit_noise``): the fitted camera, JPEG
    included, applied to the renders and its residual measured as the photos' is.
 
-It then prints the gap on held-out shots (every fourth) before and after each effect, added one by one.
+It then prints the gap on held-out shots (every fourth) before and after each effect, added one by one;
+where held-out renders are off their photos, also with them warped onto their photos (``register_shot``).
 """
 
 from __future__ import annotations
@@ -751,6 +752,11 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     print("gap on the held-out shots (SSIM 1 and CIEDE2000 0 are a perfect match; sharpness 1 matches):")
     for name, total in narrowing(fit, held, seed):
         print(_row(name, total))
+    registered = [register_shot(s) for s in held]
+    if any(r.warped for _, r in registered):
+        print("the same with the held-out renders warped onto their photos (their lined-up pixels only):")
+        for name, total in narrowing(fit, [s for s, _ in registered], seed):
+            print(_row(name, total))
     return 0
 
 

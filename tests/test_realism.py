@@ -20,7 +20,7 @@ from synthgen.camfx import CameraEffects, vignetting_polynomial
 from synthgen.cli import main
 from synthgen.dataset.codec import encode_depth_exr, encode_json, encode_png
 from synthgen.errors import SynthgenError
-from synthgen.realism import Shot, evaluate, fit_camera, narrowing, read_shots, shot_figures, split
+from synthgen.realism import Shot, evaluate, fit_camera, narrowing, read_shots, register_shot, shot_figures, split
 
 W, H = 160, 120
 DEMO_TEXTURE = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.jpg"
@@ -385,7 +385,8 @@ def test_fit_camera_on_a_hard_twin(hard_twins, which):
     """Photos through tests/hard_twins.CAMERA from a 2 cm texture at the true poses, the twin a decimated
     mesh with an 8 cm texture at poses off by known errors: gains and gamma within 3 % (measured: 0.4 %),
     the vignetting's fall-off within 15 %, JPEG 90 read from the photos, blur 0 with the note (the render is
-    blurrier), and the held-out colour gap narrowed (by half where the poses were refined)."""
+    blurrier), the held-out colour gap narrowed (by half where the poses were refined, or once the held-out
+    renders are warped onto their photos) and the SSIM raised by the photometric effects there."""
     from tests.hard_twins import CAMERA
 
     shots, seed = read_shots(hard_twins[which])
@@ -406,7 +407,11 @@ def test_fit_camera_on_a_hard_twin(hard_twins, which):
     rows = dict(narrowing(fit, held, seed))
     before, after = rows["plain render"], rows["+ jpeg"]
     assert after["ciede2000_median"] < (0.5 if which == "refined" else 0.9) * before["ciede2000_median"]
-    assert rows["+ vignetting"]["ssim"] > before["ssim"] or which == "sfm"
+    if which == "sfm":  # the held-out renders are 3-8.5 px off: compared once warped onto their photos too
+        rows = dict(narrowing(fit, [register_shot(s)[0] for s in held], seed))
+        before, after = rows["plain render"], rows["+ jpeg"]
+        assert after["ciede2000_median"] < 0.5 * before["ciede2000_median"]
+    assert rows["+ vignetting"]["ssim"] > before["ssim"]
 
 
 def test_fit_camera_command_says_what_it_warped_and_why_blur_is_0(tmp_path, capsys):
