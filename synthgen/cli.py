@@ -151,7 +151,12 @@ def _add_render(sub: Any) -> None:
         "TUM / timed poses CSV file",
     )
     s.add_argument("--sequences", type=int, metavar="S", help="how many sequences (1)")
-    s.add_argument("--frames", type=int, metavar="K", help="frames per sequence (at least 2)")
+    s.add_argument(
+        "--frames",
+        type=int,
+        metavar="K",
+        help="frames per sequence (at least 2); a replay (--trajectory FILE) without it renders its span at --rate",
+    )
     s.add_argument("--rate", type=float, metavar="HZ", help="frames per second (20)")
     s.add_argument("--max-speed", type=float, metavar="MPS", help="random flights: top speed, m/s (10)")
     s.add_argument("--max-accel", type=float, metavar="MPS2", help="top acceleration, m/s^2 (3)")
@@ -198,6 +203,20 @@ def _add_render(sub: Any) -> None:
         choices=["rate", "captures"],
         help="frames at --rate (default) or at the camera's logged instants (PX4 camera_capture)",
     )
+    g.add_argument(
+        "--span",
+        type=float,
+        nargs=2,
+        metavar=("T0", "T1"),
+        help="replay this window of the file's time, s on its own clock (as the frames' t) (default without "
+        "--frames: a PX4 log's airborne span, vehicle_land_detected; a bag's or pose file's whole span)",
+    )
+    g.add_argument(
+        "--strict",
+        action="store_const",
+        const=True,
+        help="refuse a replay whose frames see past the mesh (default: render them, depth 0 where no surface is)",
+    )
     p.add_argument("--samples", type=int, metavar="SPP", help="Cycles samples per pixel (1)")
     p.add_argument("--shading", choices=["baked", "lit"], help="baked: texture as emission (default); lit: sun")
     p.add_argument("--sun-elevation", type=float, metavar="DEG", help="lit shading: sun elevation (random)")
@@ -230,6 +249,21 @@ def _add_render(sub: Any) -> None:
         metavar="R",
         help="random stills: reject candidate poses whose blur ratio is above R (1: no texel larger than a "
         "pixel); implies --texture-gsd",
+    )
+    p.add_argument(
+        "--refine-poses",
+        action="store_const",
+        const=True,
+        help="twins (--poses with photos): register each shot's render to its photo and render again from the "
+        "corrected pose, until they line up (docs/real-flights.md)",
+    )
+    p.add_argument(
+        "--refine-max",
+        type=float,
+        nargs=2,
+        metavar=("M", "DEG"),
+        help="with --refine-poses: a correction beyond M metres or DEG degrees keeps the SfM pose and flags the "
+        "shot (1 2)",
     )
     p.add_argument(
         "--workers",
@@ -415,8 +449,27 @@ def _twin_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
         f"{100 * s['valid_fraction']['mean']:.1f}% of the pixels on average "
         f"(min {100 * s['valid_fraction']['min']:.1f}%)",
         aligned,
+        *refinement_lines(s),
         *blur_lines(s, cfg),
     ]
+
+
+def refinement_lines(s: dict[str, Any]) -> list[str]:
+    """--refine-poses: the registration before and after, the corrections, the flagged shots."""
+    r = s.get("refinement")
+    if r is None:
+        return []
+    shift, ncc, moved = r["shift_median_px"], r["ncc_median"], r["correction_median"]
+    line = (
+        f"poses refined on {r['shots']} shots: sub-pixel shift median {shift['before']:.2f} px before, "
+        f"{shift['after']:.2f} px after; NCC median {ncc['before']:.3f} -> {ncc['after']:.3f}; corrections median "
+        f"{moved['m']:.3f} m, {moved['deg']:.3f} deg"
+    )
+    if not r["flagged"]:
+        return [line + "; none flagged"]
+    named = "; ".join(f"{i}: {why}" for i, why in list(zip(r["flagged"], r["flags"]))[:NAMED_SHOTS])
+    more = f" and {len(r['flagged']) - NAMED_SHOTS} more" if len(r["flagged"]) > NAMED_SHOTS else ""
+    return [line, f"{len(r['flagged'])} shots flagged, kept their SfM pose ({named}{more})"]
 
 
 def _stills_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
@@ -454,7 +507,7 @@ def blur_lines(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
 def _sequence_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
     from synthgen.sequence import sequence_report
 
-    return [*sequence_report(s), *blur_lines(s, cfg)]
+    return [*sequence_report(s, cfg), *blur_lines(s, cfg)]
 
 
 # By the kind of the dataset's pose source: what its frame time is per, and the summary's lines after

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from synthgen.lidar import load_model as load_lidar_model
 from synthgen.radar import T_CAM_FROM_RADAR, RadarModel, load_model
 from synthgen.rigid import check_rigid
 from synthgen.yamlfile import read_yaml
+
+if TYPE_CHECKING:
+    from synthgen.refine import RefineSettings
 
 # The paper's camera: a 4.1439 mm lens on a 4.968 x 3.726 mm sensor, at 640 x 480 pixels.
 PAPER_FOCAL_MM = 4.1439
@@ -57,6 +60,9 @@ SEQUENCE_SETTINGS = (
 # (--altitude-offset, --crs and --crs-offset are PLACEMENT_SETTINGS, shared with photo folders.)
 LOG_SETTINGS = ("topic", "frame", "imu_topic", "anchor", "camera_mount", "at")
 AT_CHOICES = ("rate", "captures")
+# What only a replay (--trajectory FILE: a flight log or a pose file) uses: left out of the record while
+# unset (``span`` None, ``strict`` False), so that the records of jobs made before they existed stay as they were.
+REPLAY_SETTINGS = ("span", "strict")
 
 # How a photo folder's GPS lands on the mesh: left out of a record while unset.
 PLACEMENT_SETTINGS = ("crs", "crs_offset", "altitude_reference", "altitude_offset")
@@ -123,12 +129,20 @@ class RenderConfig:
     anchor: tuple[float, ...] | None = None  # X Y [H]: the log's start at (X, Y), H above the surface
     camera_mount: tuple[float, ...] | None = None  # roll pitch yaw deg, or T_body_from_cam (16); None: nadir
     at: str | None = None  # rate (default: frames at --rate) | captures (the camera's logged instants)
+    # A replay (--trajectory FILE): the window of the file's time to render (T0, T1 in its own clock; None: with
+    # --frames, from its first pose; without, its airborne span), and whether a frame that sees past the
+    # mesh refuses the job (strict) or is rendered with depth 0 there (the default: a replay is a record).
+    span: tuple[float, ...] | None = None
+    strict: bool = False
     lidar: str | None = None  # a LiDAR preset, Ouster metadata .json or model .yaml: a scan stored with every sample
     lidar_extrinsics: tuple[float, ...] | None = None  # T_cam_from_lidar, 16 numbers row-major; None: the default mount
     # The texture's resolution against the camera's (synthgen.gsd): record texture_gsd_m, pixel_gsd_m and
     # blur_ratio per sample; --max-blur R also rejects candidate poses whose ratio is above R.
     texture_gsd: bool = False
     max_blur: float | None = None
+    # Twins: each shot's pose registered to its photo (synthgen.refine); --refine-max M DEG bounds the correction.
+    refine_poses: bool = False
+    refine_max: tuple[float, float] | None = None
 
     def resolved(self) -> RenderConfig:
         """The same settings with the camera's defaults filled in (what the manifest records)."""
@@ -200,6 +214,10 @@ class RenderConfig:
         lidar_of(self)
         self._validate_blur()
         self._validate_sequence()
+        if self.refinement() is not None and not self.poses:
+            raise SynthgenError(
+                "--refine-poses registers a twin's shots to their photos: it needs --poses (a flight with photos)"
+            )
 
     def _validate_blur(self) -> None:
         if self.max_blur is not None and not (self.max_blur > 0 and np.isfinite(self.max_blur)):
@@ -264,6 +282,7 @@ class RenderConfig:
             ]
             if asked:
                 raise SynthgenError(f"{', '.join(asked)} needs a sequence: give --trajectory KIND --frames K")
+            self._validate_replay()
             return
         if self.poses:
             raise SynthgenError("--trajectory and --poses are two pose sources: give one")
@@ -273,11 +292,13 @@ class RenderConfig:
                 f"flight log (ULog, ROS bag, MCAP), got {self.trajectory!r} (no such file)"
             )
         self._validate_log()
+        self._validate_replay()
         if self.sequences < 1:
             raise SynthgenError(f"--sequences must be at least 1, got {self.sequences}")
-        if self.frames < 2:
+        replay = self.trajectory not in TRAJECTORIES
+        if self.frames < 2 and not (replay and self.frames == 0):  # a replay without --frames: its span's
             raise SynthgenError(f"--frames must be at least 2 frames per sequence, got {self.frames}")
-        if self.n != self.sequences * self.frames:
+        if self.frames and self.n != self.sequences * self.frames:
             raise SynthgenError(
                 f"n = {self.n}, but a sequence job renders sequences x frames = {self.sequences} x {self.frames} "
                 f"= {self.sequences * self.frames} samples"
@@ -313,6 +334,31 @@ class RenderConfig:
 
             ImuSettings.of(self.imu, self.imu_extrinsics, self.imu_noise)
 
+    def _validate_replay(self) -> None:
+        """--span and --strict: for a replay only, the span two times in order."""
+        given = [f"--{k}" for k in REPLAY_SETTINGS if getattr(self, k) not in (None, False)]
+        if given and self.trajectory is None:
+            raise SynthgenError(
+                f"{', '.join(given)}: for a replay, given as --trajectory FILE (a flight log or pose file)"
+            )
+        if given and self.trajectory in TRAJECTORIES:
+            raise SynthgenError(
+                f"{', '.join(given)}: for a replay (--trajectory FILE); a planned flight ({self.trajectory}) "
+                "keeps every frame inside the mesh"
+            )
+        if self.span is not None and not (
+            isinstance(self.span, (tuple, list))
+            and len(self.span) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in self.span)
+            and np.isfinite(np.asarray(self.span, dtype=float)).all()
+            and self.span[0] < self.span[1]
+        ):
+            raise SynthgenError(
+                f"--span takes T0 T1, two times of the log's clock in seconds with T0 < T1, got {self.span!r}"
+            )
+        if not isinstance(self.strict, bool):
+            raise SynthgenError(f"strict must be true or false, got {self.strict!r}")
+
     def _validate_log(self) -> None:
         given = [f"--{k.replace('_', '-')}" for k in LOG_SETTINGS if getattr(self, k) is not None]
         if given and self.trajectory in TRAJECTORIES:
@@ -327,9 +373,17 @@ class RenderConfig:
         if self.at is not None and self.at not in AT_CHOICES:
             raise SynthgenError(f"--at must be one of {', '.join(AT_CHOICES)}, got {self.at!r}")
 
+    def refinement(self) -> RefineSettings | None:
+        """--refine-poses's settings, checked (None: off)."""
+        if not self.refine_poses and self.refine_max is None:
+            return None
+        from synthgen.refine import RefineSettings  # OpenCV's features: imported only for a job that refines
+
+        return RefineSettings.of(self.refine_poses, self.refine_max)
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        for key in ("anchor", "camera_mount"):
+        for key in ("anchor", "camera_mount", "span"):
             d[key] = None if d[key] is None else list(d[key])
         d["altitude"] = list(self.altitude)
         d["distortion"] = list(self.distortion)
@@ -338,6 +392,7 @@ class RenderConfig:
         d["imu_extrinsics"] = None if self.imu_extrinsics is None else list(self.imu_extrinsics)
         d["crs_offset"] = None if self.crs_offset is None else list(self.crs_offset)
         d["lidar_extrinsics"] = None if self.lidar_extrinsics is None else list(self.lidar_extrinsics)
+        d["refine_max"] = None if self.refine_max is None else list(self.refine_max)
         return d
 
     def dataset_settings(self) -> dict[str, Any]:
@@ -359,11 +414,19 @@ class RenderConfig:
             d.pop(key)
         for key in SEQUENCE_SETTINGS if self.trajectory is None else ("yaw",):  # a flight takes any heading
             d.pop(key)
-        for key in (*PLACEMENT_SETTINGS, *LOG_SETTINGS, "max_blur"):
+        for key in (*PLACEMENT_SETTINGS, *LOG_SETTINGS, "max_blur", "span"):
             if d.get(key) is None:
                 d.pop(key)
+        if not d.get("strict"):  # the default: jobs made before --strict existed keep their records
+            d.pop("strict")
         if not d["texture_gsd"]:  # datasets that do not record it keep the records they had before
             d.pop("texture_gsd")
+        refine = self.refinement()
+        d.pop("refine_max")
+        if refine is None:  # twins made without refinement keep their records
+            d.pop("refine_poses")
+        else:
+            d["refine_max"] = [refine.max_m, refine.max_deg]
         radar = radar_of(self)
         if radar is None:
             d.pop("radar")
@@ -395,6 +458,8 @@ TUPLE_SETTINGS = (
     "anchor",
     "camera_mount",
     "lidar_extrinsics",
+    "refine_max",
+    "span",
 )
 
 
@@ -510,6 +575,11 @@ def make_config(settings: dict[str, Any]) -> RenderConfig:
         settings = {"n": 0, **settings}
     if settings.get("trajectory"):
         count = int(settings.get("sequences") or 1) * int(settings.get("frames") or 0)
+        if settings.get("n") is not None and not settings.get("frames") and settings["trajectory"] not in TRAJECTORIES:
+            raise SynthgenError(
+                f"--n {settings['n']} with --trajectory FILE: without --frames a replay renders its span at --rate "
+                "(--sequences S: in S equal parts); leave --n out, or give --frames K"
+            )
         if settings.get("n") not in (None, count):
             raise SynthgenError(
                 f"--n {settings['n']} with --trajectory: a sequence job renders --sequences x "
