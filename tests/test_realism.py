@@ -20,7 +20,7 @@ from synthgen.camfx import CameraEffects, vignetting_polynomial
 from synthgen.cli import main
 from synthgen.dataset.codec import encode_depth_exr, encode_json, encode_png
 from synthgen.errors import SynthgenError
-from synthgen.realism import Shot, evaluate, fit_camera, narrowing, read_shots, shot_figures, split
+from synthgen.realism import Shot, evaluate, fit_camera, narrowing, read_shots, register_shot, shot_figures, split
 
 W, H = 160, 120
 DEMO_TEXTURE = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.jpg"
@@ -313,3 +313,133 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
         de_fitted = float(np.median(deltaE_ciede2000(lab[0], lab[2])))
         gains.append(de_plain - de_fitted)
     assert min(gains) > 0.2 and np.median(gains) > 1.0  # every shot nearer the photo; most by a unit or more
+
+
+def textured_twin_shots(n: int = 8, shift: tuple[float, float] = (2.3, -1.7), valid_rows: int = H) -> list[Shot]:
+    """A twin as photogrammetry gives one: the photo the known camera's image of a fine texture (crops of
+    the demo terrain's photo texture), the render that texture reduced 4x and enlarged again (blurrier than
+    the photo, textured everywhere) and moved by ``shift`` px (a misregistration); depth on the top
+    ``valid_rows`` rows only."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    shots = []
+    for i in range(n):
+        fine = terrain(rng)
+        photo, _ = TRUE.apply(fine, INTR, 99, i)
+        small = cv2.resize(fine, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
+        coarse = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR)
+        move = np.float32([[1, 0, shift[0]], [0, 1, shift[1]]])
+        render = cv2.warpAffine(coarse, move, (W, H), borderMode=cv2.BORDER_REFLECT)
+        valid = valid_mask()
+        valid[valid_rows:] = False
+        shots.append(Shot(i, photo, render, valid, INTR))
+    return shots
+
+
+def test_fit_on_a_textured_misregistered_twin_whose_render_is_blurrier():
+    """Few flat pixels that match, a render blurrier than its photo and 2.9 px off it: the renders are
+    warped onto their photos (the flow's median within 0.3 px of the shift), the photometry fitted on
+    local means (gains and gamma within 3 %), blur left at 0 with the sharpness ratio and a note, and the
+    held-out colour gap narrowed."""
+    shots = textured_twin_shots()
+    fitting, held = split(shots)
+    fit = fit_camera(fitting)
+    shift = float(np.hypot(2.3, -1.7))
+    assert all(r.warped and abs(r.median_px - shift) < 0.3 and r.registered_share > 0.8 for r in fit.registration)
+    assert fit.photometry_on == "local means"
+    np.testing.assert_allclose(fit.gains, 2**0.3 * np.array([1.15, 1.0, 0.85]), rtol=0.03)
+    assert fit.gamma == pytest.approx(2.0, rel=0.03)
+    assert fit.blur_sigma_px == 0.0 and fit.sharpness_ratio < 0.8  # measured 0.62
+    assert any("blurrier than the photos" in note and f"{fit.sharpness_ratio:.2f}" in note for note in fit.notes)
+    rows = dict(narrowing(fit, held, seed=0))
+    assert rows["+ vignetting"]["ciede2000_median"] < 0.6 * rows["plain render"]["ciede2000_median"]
+
+
+def test_a_twin_with_too_little_depth_is_refused_with_the_share():
+    shots = textured_twin_shots(4, valid_rows=int(0.15 * H))  # 12 % of the pixels (the corner is off too)
+    share = sum(s.valid.sum() for s in shots) / sum(s.valid.size for s in shots)
+    with pytest.raises(SynthgenError, match=rf"only {100 * share:.0f} % of the fitting shots' pixels have depth: "):
+        fit_camera(shots)
+    fit_camera(textured_twin_shots(4, valid_rows=int(0.3 * H)))  # 27 %: fitted
+
+
+@pytest.fixture(scope="module")
+def hard_twins(tmp_path_factory):
+    """Two hard twins of 8 shots (tests/hard_twins.py, JPEG photos): the SfM poses as they come (renders
+    3-8.5 px off their photos) and as refined (0.1-0.4 px)."""
+    from tests.hard_twins import SMALL_ANGLE_ERROR_DEG, SMALL_POSITION_ERROR_M, make_hard_twin, render_twin
+
+    out = {}
+    for name, errors in (("sfm", {}), ("refined", {"position_error_m": SMALL_POSITION_ERROR_M,
+                                                    "angle_error_deg": SMALL_ANGLE_ERROR_DEG})):  # fmt: skip
+        folder = tmp_path_factory.mktemp(f"hard-{name}")
+        tw = make_hard_twin(folder, 8, photo_format="jpg", **errors)
+        out[name] = render_twin(tw, folder / "twin")
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["sfm", "refined"])
+def test_fit_camera_on_a_hard_twin(hard_twins, which):
+    """Photos through tests/hard_twins.CAMERA from a 2 cm texture at the true poses, the twin a decimated
+    mesh with an 8 cm texture at poses off by known errors: gains and gamma within 3 % (measured: 0.4 %),
+    the vignetting's fall-off within 15 %, JPEG 90 read from the photos, blur 0 with the note (the render is
+    blurrier), the held-out colour gap narrowed (by half where the poses were refined, or once the held-out
+    renders are warped onto their photos) and the SSIM raised by the photometric effects there."""
+    from tests.hard_twins import CAMERA
+
+    shots, seed = read_shots(hard_twins[which])
+    fitting, held = split(shots)
+    fit = fit_camera(fitting, seed)
+    truth = CameraEffects.from_dict(CAMERA)
+    print(f"\n{which}: gains {fit.gains} gamma {fit.gamma:.4f} vignetting {fit.vignetting} a {fit.noise_gain:.3g} "
+          f"read {fit.read_noise:.3g} sharpness {fit.sharpness_ratio:.3f}")  # fmt: skip
+    np.testing.assert_allclose(fit.gains, 2**truth.exposure_ev * np.array(truth.white_balance), rtol=0.03)
+    assert fit.gamma == pytest.approx(truth.gamma, rel=0.03)
+    r = np.array([0.5, np.hypot(160, 120) / 300.0])
+    np.testing.assert_allclose(
+        1 - vignetting_polynomial(r, fit.vignetting), 1 - vignetting_polynomial(r, truth.vignetting), rtol=0.15
+    )
+    assert fit.jpeg_quality == 90
+    assert fit.blur_sigma_px == 0.0 and fit.sharpness_ratio < 1 and fit.notes
+    assert any(r.warped for r in fit.registration) == (which == "sfm")
+    rows = dict(narrowing(fit, held, seed))
+    before, after = rows["plain render"], rows["+ jpeg"]
+    assert after["ciede2000_median"] < (0.5 if which == "refined" else 0.9) * before["ciede2000_median"]
+    if which == "sfm":  # the held-out renders are 3-8.5 px off: compared once warped onto their photos too
+        rows = dict(narrowing(fit, [register_shot(s)[0] for s in held], seed))
+        before, after = rows["plain render"], rows["+ jpeg"]
+        assert after["ciede2000_median"] < 0.5 * before["ciede2000_median"]
+    assert rows["+ vignetting"]["ssim"] > before["ssim"]
+
+
+def test_fit_camera_command_says_what_it_warped_and_why_blur_is_0(tmp_path, capsys):
+    twin = write_twin(tmp_path / "twin", textured_twin_shots(4))
+    assert main(["fit-camera", str(twin), "--out", str(tmp_path / "camera.yaml")]) == 0
+    out = capsys.readouterr().out
+    import re
+
+    flows = re.search(r"3 renders were off their photos \(median flow ([\d.]+), ([\d.]+), ([\d.]+) px\): warped", out)
+    assert flows and all(abs(float(f) - np.hypot(2.3, 1.7)) < 0.3 for f in flows.groups())
+    assert "photometry fitted on local means" in out
+    assert "note: the renders are blurrier than the photos (sharpness 0." in out
+    from synthgen.camfx import load_effects
+
+    assert load_effects(str(tmp_path / "camera.yaml")).blur_sigma_px is None
+
+
+def test_a_render_with_no_near_flat_pixel_still_fits_its_noise():
+    """A render textured at every pixel (a +-4 code checkerboard over it: no 5 x 5 window within 6 codes)
+    fits its noise where it is smoothest (within 12 codes) instead of refusing."""
+    import synthgen.realism as realism
+
+    shots = []
+    board = np.where((np.add.outer(np.arange(H), np.arange(W)) % 2) == 0, 4, -4)[..., None]
+    for s in textured_twin_shots(4, shift=(0.0, 0.0)):
+        render = np.clip(s.render.astype(int) + board, 0, 255).astype(np.uint8)
+        shots.append(Shot(s.index, s.photo, render, s.valid, s.intr))
+    assert not any(realism.flat_mask(s.render, s.valid, 5, 6)[s.valid].any() for s in shots)
+    fit = fit_camera(shots)
+    assert fit.noise_gain > 0
+    np.testing.assert_allclose(fit.gains, 2**0.3 * np.array([1.15, 1.0, 0.85]), rtol=0.05)
