@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,6 +56,9 @@ from synthgen.trajectory import MotionLimits, off_nadir_deg, world_from_local
 from synthgen.visibility import surface_depth
 
 PLANS_KEPT = 4  # plans cached per source: a worker renders its sequences one after the other
+# A frame's flow (and its EXR's ZIP compression, most of its cost) is computed and encoded on a thread beside
+# the next frame's members; False: one after the other, on the writer thread (the same bytes).
+FLOW_BESIDE = True
 SUN_STREAM = 0x53554E  # "SUN": a sequence's sun (lit shading) from a stream of its own
 IMU_CONVENTION = {
     "columns": "t ax ay az wx wy wz: s, specific force m/s^2, angular velocity rad/s, in the IMU frame",
@@ -281,21 +285,26 @@ class SequenceSource:
         plan, imu = self.plan(pose.sequence)
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
-            held = self._frame(pose, plan, imu, frame)
+            depth = surface_depth(frame.depth)
+            if "flow" not in self.config.outputs:
+                return {pose.index: self._finish(self._frame(pose, plan, imu, frame, depth))}
             done: dict[int, dict[str, bytes]] = {}
             before = self._held.pop(pose.sequence, None)
-            if "flow" not in self.config.outputs:
-                return {pose.index: self._finish(held)}
+            if before is None:
+                held = self._frame(pose, plan, imu, frame, depth)
+            elif not FLOW_BESIDE:
+                held = self._frame(pose, plan, imu, frame, depth)
+                self._add_flow(before, *self._flow_members(before, pose, depth))
+            else:
+                # The previous frame's flow and its encoding on a thread of their own, beside this frame's
+                # members: both are pure functions of their inputs (the same bytes as one after the
+                # other), both spend their time in OpenCV, NumPy and OpenEXR, which release the GIL, and
+                # the frame counts as done only once both have returned (an error in either is raised here).
+                with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-flow") as beside:
+                    flowed = beside.submit(self._flow_members, before, pose, depth)
+                    held = self._frame(pose, plan, imu, frame, depth)
+                    self._add_flow(before, *flowed.result())
             if before is not None:
-                flow, mask = forward_flow(
-                    before.depth,
-                    self.intr,
-                    world_from_local(before.pose.T_local_from_cam, self.offset),
-                    world_from_local(pose.T_local_from_cam, self.offset),
-                    held.depth,
-                )
-                before.members.update(encoded({"flow.exr": flow, "flow_mask.png": mask}))
-                before.meta["flow_valid_fraction"] = float((mask == 0).mean())
                 done[before.pose.index] = self._finish(before)
             if pose.frame == self.frames - 1:
                 done[pose.index] = self._finish(held)
@@ -305,8 +314,27 @@ class SequenceSource:
 
         return encode
 
-    def _frame(self, pose: FramePose, plan: FlightPlan, imu: np.ndarray | None, frame: Frame) -> _Held:
-        depth = surface_depth(frame.depth)
+    def _flow_members(self, before: _Held, pose: FramePose, depth: np.ndarray) -> tuple[dict[str, bytes], float]:
+        """The flow of the held frame to the next (``pose``, its surface ``depth``): its members, encoded,
+        and the share of its pixels valid."""
+        flow, mask = forward_flow(
+            before.depth,
+            self.intr,
+            world_from_local(before.pose.T_local_from_cam, self.offset),
+            world_from_local(pose.T_local_from_cam, self.offset),
+            depth,
+        )
+        return encoded({"flow.exr": flow, "flow_mask.png": mask}), float((mask == 0).mean())
+
+    @staticmethod
+    def _add_flow(held: _Held, members: dict[str, bytes], valid: float) -> None:
+        held.members.update(members)
+        held.meta["flow_valid_fraction"] = valid
+
+    def _frame(
+        self, pose: FramePose, plan: FlightPlan, imu: np.ndarray | None, frame: Frame, depth: np.ndarray
+    ) -> _Held:
+        """A frame's members but its flow, and its JSON; ``depth`` is its surface depth (``surface_depth``)."""
         lidar = None
         if self.lidar is not None:  # swept: each column from the pose at its time (held at the plan's ends)
             trajectory = plan.trajectory

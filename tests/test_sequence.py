@@ -222,6 +222,28 @@ def test_two_workers_write_the_same_bytes(flights, tmp_path):
     assert len(list((out / "shards").glob("*.tar"))) == 2  # one sequence a shard: shards hold whole sequences
 
 
+def test_flow_beside_the_next_frame_writes_the_serial_bytes(flights, tmp_path, monkeypatch):
+    """The flights (flow computed and encoded on a thread beside the next frame's members) hold the bytes
+    of the same job with flow and frame one after the other on the writer thread, every member; and each
+    flow EXR is what the plain encoder, on this thread alone, makes of its pixels (96 x 72: four and a
+    half blocks of 16 scanlines)."""
+    from synthgen import sequence
+    from synthgen.dataset.codec import decode_flow_exr, encode_flow_exr
+
+    monkeypatch.setattr(sequence, "FLOW_BESIDE", False)
+    out = tmp_path / "serial"
+    render(sequence_config(out), progress=False)
+    digests = member_digests(flights)
+    assert member_digests(out) == digests
+    assert sum(name.endswith(".flow.exr") for name in digests) == 2 * 3  # a sequence's last frame has none
+    for tar in sorted((flights / "shards").glob("*.tar")):
+        with tarfile.open(tar) as t:
+            for m in t.getmembers():
+                if m.name.endswith(".flow.exr"):
+                    data = t.extractfile(m).read()
+                    assert encode_flow_exr(decode_flow_exr(data)) == data
+
+
 def test_a_sequence_is_rendered_again_whole(flights, tmp_path):
     """A job killed in mid-sequence leaves frames 0 and 1 of sequence 0 staged: the same command renders
     the sequence again from its first frame (its flow needs the next frame), and writes the bytes of an
