@@ -15,8 +15,10 @@ import threading
 import zlib
 
 import numpy as np
+import OpenEXR
 import pytest
 
+import synthgen.dataset.codec as codec
 import synthgen.sequence as sequence
 from synthgen.config import RenderConfig
 from synthgen.dataset.codec import decode_flow_exr, encode_depth_exr, encode_flow_exr, encode_png
@@ -56,6 +58,56 @@ def test_flow_exr_bytes_do_not_depend_on_the_thread_that_encodes():
     assert [beside[i] for i in range(len(flows))] == plain
     for f, data in zip(flows, plain, strict=True):
         np.testing.assert_array_equal(decode_flow_exr(data), f)
+
+
+def file_exr(tmp_path, channels: dict[str, np.ndarray]) -> bytes:
+    """The EXR as the codec wrote it before: OpenEXR writes a file, which is read back."""
+    path = tmp_path / "plain.exr"
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()}) as f:
+        f.write(str(path))
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize("size", SIZES)
+def test_exr_bytes_written_to_memory_are_the_files_bytes(tmp_path, size):
+    """Depth (Y), normals (R G B) and flow (Y A) written to memory are byte for byte OpenEXR's file."""
+    w, h = size
+    rng = np.random.default_rng(w * h)
+    depth = rng.uniform(1.0, 200.0, (h, w)).astype(np.float32)
+    normals = rng.normal(0.0, 1.0, (h, w, 3)).astype(np.float32)
+    flow = rng.normal(0.0, 30.0, (h, w, 2)).astype(np.float32)
+    assert codec.encode_depth_exr(depth) == file_exr(tmp_path, {"Y": depth})
+    assert codec.encode_normal_exr(normals) == file_exr(tmp_path, {c: normals[..., i] for i, c in enumerate("RGB")})
+    assert encode_flow_exr(flow) == file_exr(tmp_path, {"Y": flow[..., 0], "A": flow[..., 1]})
+
+
+def test_bindings_that_write_files_only_get_a_file(tmp_path, monkeypatch):
+    """OpenEXR bindings whose ``File.write`` takes a file name only (it refuses a stream with TypeError, as
+    pybind11 refuses any argument no overload takes): the codec writes through a file, the same bytes."""
+
+    class FileOnly:
+        def __init__(self, *args):
+            self.file = OpenEXR.File(*args)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.file.__exit__(*exc)
+
+        def write(self, target):
+            tried.append(type(target))
+            if not isinstance(target, str):
+                raise TypeError("write(): incompatible function arguments")
+            self.file.write(target)
+
+    tried: list[type] = []
+    flow = np.random.default_rng(3).normal(0.0, 30.0, (33, 17, 2)).astype(np.float32)
+    in_memory = encode_flow_exr(flow)
+    monkeypatch.setattr(codec, "OpenEXR", type("Bindings", (), {**vars(OpenEXR), "File": FileOnly}))
+    assert encode_flow_exr(flow) == in_memory == file_exr(tmp_path, {"Y": flow[..., 0], "A": flow[..., 1]})
+    assert tried[-1] is str and len(tried) == 2  # the stream, refused, then the file
 
 
 def exr_blocks(data: bytes) -> tuple[dict[str, bytes], list[tuple[int, bytes]]]:

@@ -104,17 +104,26 @@ def _temp_path(suffix: str) -> str:
 
 
 def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
-    """HxW float32 channels -> EXR bytes (ZIP compression, scanlines: fixed bytes for fixed pixels)."""
+    """HxW float32 channels -> EXR bytes (ZIP compression, scanlines: fixed bytes for fixed pixels).
+
+    Written to memory where OpenEXR's bindings write to a stream (3.5 do): the bytes a file would hold,
+    without a temporary file to write and read back; through one where they do not."""
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    path = _temp_path(".exr")
-    try:
-        pixels = {name: np.ascontiguousarray(ch, dtype=np.float32) for name, ch in channels.items()}
-        with OpenEXR.File(header, pixels) as f:
+    pixels = {name: np.ascontiguousarray(ch, dtype=np.float32) for name, ch in channels.items()}
+    with OpenEXR.File(header, pixels) as f:
+        out = io.BytesIO()
+        try:
+            f.write(out)
+            return out.getvalue()
+        except TypeError:  # no stream overload: a file name only
+            pass
+        path = _temp_path(".exr")
+        try:
             f.write(path)
-        with open(path, "rb") as f:
-            return f.read()
-    finally:
-        os.unlink(path)
+            with open(path, "rb") as data:
+                return data.read()
+        finally:
+            os.unlink(path)
 
 
 def encode_depth_exr(depth: np.ndarray) -> bytes:
