@@ -14,23 +14,28 @@ short, and each round draws other flights and stills (seed = round). The kinds t
 times, so a machine shared with other work slows them alike; the medians are printed.
 
 The breakdown: the host's steps in the flow job's full run, wall and CPU time of the thread that ran
-them, per frame (the flow and its members run beside the frame's own members, on a thread of their own).
+them, per frame (the flow and its members run beside the frame's own members, on a thread of their own),
+and the render loop's waits: for Blender's next frame, and for the writer, when two frames already wait
+to be written (Blender then has no next frame to render).
 
     python benchmarks/bench_sequence.py [--sequences 8] [--frames 5] [--rounds 3] [--width 640 --height 480]
-        [--dsm FACES] [--first-seed 0] [--json out.json]
+        [--dsm FACES] [--first-seed 0] [--json out.json] [--no-stills]
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import concurrent.futures
 import dataclasses
 import json
+import math
 import os
 import platform
 import resource
 import statistics
 import tempfile
+import threading
 import time
 import types
 from collections.abc import Callable
@@ -41,6 +46,7 @@ import cv2
 from common import REPO, dsm_terrain, job_seconds, write_obj  # type: ignore[import-not-found]
 
 import synthgen.dataset.codec as codec
+import synthgen.render.session as session
 import synthgen.sequence as sequence
 from synthgen.config import RenderConfig
 
@@ -85,6 +91,19 @@ def instrument() -> None:
         return timed("writer's encode (all)", encoder(self, pose))
 
     src.encoder = timed_encoder  # type: ignore[method-assign]
+    # The render loop (the main thread): waiting for Blender's next frame, and for the writer to catch up
+    # (it lets two frames wait to be written, then waits; Blender is then left without a next frame).
+    receive = session.BlenderSession.receive
+    session.BlenderSession.receive = timed("render loop: Blender's frame", receive)  # type: ignore[method-assign]
+    result = concurrent.futures.Future.result
+    waits = timed("render loop: waits for the writer", result)
+
+    def main_thread_timed(self: Any, timeout: float | None = None) -> Any:
+        if threading.current_thread() is threading.main_thread():
+            return waits(self, timeout)
+        return result(self, timeout)
+
+    concurrent.futures.Future.result = main_thread_timed  # type: ignore[method-assign]
 
 
 def configs(
@@ -140,6 +159,7 @@ def main() -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--dsm", type=int, default=None, help="a DSM-like mesh of about this many triangles, not the demo")
     ap.add_argument("--json", type=Path, default=None, help="write every round's figures here")
+    ap.add_argument("--no-stills", action="store_true", help="the two sequence jobs only (no ratio to stills)")
     args = ap.parse_args()
     instrument()
     results: dict[str, list[tuple[float, float, float]]] = {}
@@ -150,6 +170,8 @@ def main() -> int:
         if args.dsm:
             mesh = write_obj(Path(meshdir) / "dsm.obj", *dsm_terrain(args.dsm))
         names = list(configs(mesh, Path("."), args.sequences, args.frames, args.width, args.height, 0))
+        if args.no_stills:
+            names.remove("stills")
         for seed in range(args.first_seed, args.first_seed + args.rounds):
             for name in names:
                 with tempfile.TemporaryDirectory() as tmp:
@@ -170,7 +192,7 @@ def main() -> int:
     def med(name: str, i: int) -> float:
         return statistics.median(r[i] for r in results[name])
 
-    stills = med("stills", 0)
+    stills = med("stills", 0) if "stills" in results else math.nan
     print("| job | s per frame | vs stills | host CPU s per frame | Blender CPU s per frame | rounds |")
     print("| --- | --- | --- | --- | --- | --- |")
     for name, values in results.items():

@@ -5,7 +5,10 @@ A job of S sequences of K frames renders samples ``[sK, (s+1)K)`` for sequence s
 comes from ``synthgen.planners`` with that key, so workers, Ray and SLURM parts render the same
 bytes. Since the scene is static, what moves with the camera follows from the plan and the
 rendered depth on the host: optical flow to the next frame (``synthgen.flow``), the IMU along the
-trajectory's analytic derivatives (``synthgen.imu``), radar returns per frame as for stills.
+trajectory's analytic derivatives (``synthgen.imu``), radar returns per frame as for stills. A frame's
+flow waits for the next frame's depth; it is then computed and encoded (its EXR's ZIP compression is
+most of its cost) on a thread of its own beside the next frame's members, on the writer thread while
+Blender renders the frame after: the same bytes as one after the other (``FLOW_BESIDE``).
 
 A sequence is the unit of work: a shard holds whole sequences, and a sequence that is not wholly
 staged is rendered again from its first frame (same bytes), since a frame's flow needs the next.
