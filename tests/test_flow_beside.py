@@ -224,7 +224,7 @@ def test_the_sequence_encoder_writes_the_serial_bytes(source_and_frames, monkeyp
     for i, members in beside.items():
         has_flow = i % 4 != 3  # a sequence's last frame has no next frame
         assert ("flow.exr" in members) == has_flow == ("flow_mask.png" in members)
-        assert b"flow_valid_fraction" in members["json"] if has_flow else True
+        assert (b'"flow_valid_fraction"' in members["json"]) == has_flow
     # The flow is the frames' own: not zero, and valid on most of the terrain.
     flow = decode_flow_exr(beside[0]["flow.exr"])
     assert np.abs(flow).max() > 0.1
