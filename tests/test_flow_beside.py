@@ -13,6 +13,7 @@ from __future__ import annotations
 import struct
 import threading
 import zlib
+from pathlib import Path
 
 import numpy as np
 import OpenEXR
@@ -20,11 +21,10 @@ import pytest
 
 import synthgen.dataset.codec as codec
 import synthgen.sequence as sequence
-from synthgen.config import RenderConfig
 from synthgen.dataset.codec import decode_flow_exr, encode_depth_exr, encode_flow_exr, encode_png
 from synthgen.mesh import load_mesh
 from synthgen.render.session import Frame
-from tests.conftest import DEMO_MESH
+from tests.test_sequence import sequence_config
 
 ZIP_LINES = 16  # scanlines per block of ZIP compression (ZIPS: 1)
 # (width, height): a pixel, rows below, at and past one block, heights that are not a multiple of 16.
@@ -172,20 +172,7 @@ W, H = 97, 71  # odd, and 71 rows: four blocks of 16 and one of 7
 def source_and_frames():
     """A 2-sequence, 4-frame random flight's source on the demo mesh and its frames: planar depth from the
     source's own ray caster through every pixel centre, RGB from the depth (Blender is not started)."""
-    config = RenderConfig(
-        mesh=str(DEMO_MESH),
-        n=8,
-        out="unused",
-        width=W,
-        height=H,
-        device="cpu",
-        trajectory="random",
-        sequences=2,
-        frames=4,
-        rate=10.0,
-        outputs=("rgb", "depth", "flow"),
-        imu=200.0,
-    )
+    config = sequence_config(Path("unused"), width=W, height=H)
     mesh = load_mesh(config.mesh)
     make = lambda: sequence.SequenceSource.for_mesh(config, mesh)  # noqa: E731
     src = make()
