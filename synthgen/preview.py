@@ -409,15 +409,22 @@ def shift_label(alignment: dict[str, Any]) -> str:
 
 def alignment_title(metas: list[dict[str, Any]]) -> str:
     """The job's median sub-pixel shift and its misregistered shots by index, as the job's summary gives them."""
-    a = twin_distribution(metas)["alignment"]
+    stats = twin_distribution(metas)
+    a = stats["alignment"]
     if a["subpixel_shift_median_px"] is None:
         return "no photo aligned"
     dx, dy = a["subpixel_shift_median_px"]
     off = a["misregistered"]
     named = ", ".join(map(str, off[:NAMED_SHOTS])) + (f" +{len(off) - NAMED_SHOTS}" if len(off) > NAMED_SHOTS else "")
-    return f"median shift [{dx:+.2f}, {dy:+.2f}] px\n{MISREGISTERED_PX:g}+ px off: {len(off)}" + (
+    title = f"median shift [{dx:+.2f}, {dy:+.2f}] px\n{MISREGISTERED_PX:g}+ px off: {len(off)}" + (
         f" ({named})" if off else ""
     )
+    refined = stats.get("refinement")  # --refine-poses: the registration before and after, medians
+    if refined is not None:
+        shift = refined["shift_median_px"]
+        flagged = f", {len(refined['flagged'])} flagged" if refined["flagged"] else ""
+        title += f"\nrefined: {shift['before']:.2f} -> {shift['after']:.2f} px{flagged}"
+    return title
 
 
 def draw_twin(

@@ -101,8 +101,17 @@ def test_refinement_is_the_same_on_two_workers_and_a_bound_keeps_the_sfm_pose(tm
     settings = json.loads((tmp_path / "one" / ".synthgen" / "settings.json").read_text())["settings"]
     assert settings["refine_poses"] is True and settings["refine_max"] == [1.0, 2.0]
 
+    from synthgen.preview import alignment_title
+
+    metas = [s.meta for s in open_dataset(tmp_path / "one").iter_samples()]
+    before = np.median([np.hypot(*m["refinement"]["before"]["subpixel_shift_px"]) for m in metas])
+    assert f"refined: {before:.2f} -> " in alignment_title(metas), alignment_title(metas)
+    done = cli_in_process("preview", str(tmp_path / "one"), "--png", str(tmp_path / "one.png"))
+    assert done.returncode == 0 and (tmp_path / "one.png").stat().st_size > 10_000, done.stderr
+
     summary = render_twin(twin, tmp_path / "bounded", "--refine-max", "0.05", "0.05")
     assert "flagged" in summary, summary
+    assert "2 flagged" in alignment_title([s.meta for s in open_dataset(tmp_path / "bounded").iter_samples()])
     for s, T_sfm in zip(open_dataset(tmp_path / "bounded").iter_samples(), twin.T_sfm):
         r = s.meta["refinement"]
         assert r["flag"].startswith("correction") and "beyond --refine-max 0.05 0.05" in r["flag"], r
