@@ -31,7 +31,7 @@ so the result does not depend on the number of workers.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -356,7 +356,7 @@ class Refinement:
     rounds: tuple[Round, ...] = ()
     flag: str | None = None
     final: bool = False  # the render now due is the kept one
-    kept: int = field(default=0)  # which round's pose is kept
+    kept: int = 0  # which round's pose is kept
 
     def best(self) -> int:
         return min(range(len(self.rounds)), key=lambda i: (self.rounds[i].shift, i))
@@ -367,13 +367,12 @@ class Refinement:
         T_sfm[:3, 3] += offset
         kept = self.rounds[self.kept]
         moved_m, moved_deg = pose_change(kept.T_local_from_cam, self.T_sfm)
-        estimates = [r.inliers for r in self.rounds[: max(self.kept, 1)]]
         return {
             "T_world_from_cam_sfm": T_sfm.tolist(),
             "refinement": {
                 "correction_m": round(moved_m, 5),
                 "correction_deg": round(moved_deg, 5),
-                "inliers": estimates[-1] if estimates else 0,
+                "inliers": self.rounds[0].inliers,  # the first round's PnP (later rounds align directly)
                 "rounds": len(self.rounds),
                 "before": _registration(self.rounds[0].alignment),
                 "after": _registration(kept.alignment),
@@ -403,11 +402,9 @@ def next_pose(
     rounds = (*state.rounds, this)
     done = len(rounds) > s.rounds
     est = None
-    if done:
-        pass
-    elif len(rounds) == 1:  # the first: features, PnP, then the direct alignment
+    if not done and len(rounds) == 1:  # the first: features, PnP, then the direct alignment
         est = estimate(photo, render, depth, intr, this.T_local_from_cam, state.T_sfm, s)
-    else:  # the render now lies within a fraction of a pixel of the photo: the direct alignment alone
+    elif not done:  # the render now lies within a fraction of a pixel of the photo: the direct alignment alone
         T = _dense(photo.rgb, render, depth, intr, this.T_local_from_cam, this.T_local_from_cam, state.T_sfm, s)
         est = Estimate(T, 0, rounds[0].inliers)
     if est is not None:
