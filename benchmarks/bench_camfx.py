@@ -28,8 +28,8 @@ sys.path.insert(0, str(REPO))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from synthgen.camera import Intrinsics  # noqa: E402
-from synthgen.camfx import PRESETS, CameraEffects  # noqa: E402
+from synthgen.camera.camfx import PRESETS, CameraEffects  # noqa: E402
+from synthgen.camera.model import Intrinsics  # noqa: E402
 
 INTR = Intrinsics(640, 480, 533.84, 533.84, 319.5, 239.5)
 ALL = CameraEffects(

@@ -1,4 +1,4 @@
-"""Milliseconds per ``synthgen.flow.forward_flow`` call on one core, for a 640 x 480 frame seen through a
+"""Milliseconds per ``synthgen.sensors.flow.forward_flow`` call on one core, for a 640 x 480 frame seen through a
 pinhole, a radial-tangential and an equidistant lens: the budget is 15 ms a frame.
 
 Frame pairs fly over the demo terrain (60 m above the ground, 20 degrees off nadir, 2 m and a degree
@@ -29,10 +29,10 @@ sys.path.insert(0, str(REPO))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from synthgen.camera import R_WORLD_FROM_NADIR_CAM, Distortion, Intrinsics, rays_through, rot_x, rot_z  # noqa: E402
-from synthgen.flow import forward_flow  # noqa: E402
-from synthgen.mesh import load_mesh  # noqa: E402
-from synthgen.raycast import RayCaster  # noqa: E402
+from synthgen.camera.model import R_WORLD_FROM_NADIR_CAM, Distortion, Intrinsics, rays_through, rot_x, rot_z  # noqa: E402
+from synthgen.mesh.load import load_mesh  # noqa: E402
+from synthgen.mesh.raycast import RayCaster  # noqa: E402
+from synthgen.sensors.flow import forward_flow  # noqa: E402
 
 DEMO = REPO / "meshes" / "demo_terrain.obj"
 # The lenses of tests/test_lens.py at 640 x 480: a drone camera calibrated by OpenCV (plumb bob) and the

@@ -19,10 +19,9 @@ import numpy as np
 from PIL import Image
 
 from synthgen.config import make_config
-from synthgen.gsd import view_gsd
-from synthgen.mesh import load_mesh
-from synthgen.pose_search import PoseSearch
-from synthgen.poses import draw_candidate
+from synthgen.mesh.load import load_mesh
+from synthgen.poses.gsd import view_gsd
+from synthgen.poses.stills import PoseSearch, draw_candidate
 
 DEMO = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.obj"
 

@@ -20,15 +20,15 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from synthgen.calibration import CameraCalibration
-from synthgen.camera import Distortion
+from synthgen.camera.calibration import CameraCalibration
+from synthgen.camera.model import Distortion
 from synthgen.config import RenderConfig
-from synthgen.mesh import load_mesh
-from synthgen.pose_search import PoseSearch
-from synthgen.records import Rejections
+from synthgen.job.run import render
+from synthgen.job.shards import scene_spec
+from synthgen.mesh.load import load_mesh
+from synthgen.poses.stills import PoseSearch
 from synthgen.render.session import BlenderSession
-from synthgen.render.shards import scene_spec
-from synthgen.run import render
+from synthgen.sensors.rig import Rejections
 
 DEMO = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.obj"
 RIG = (1280, 960, 1200.43, 1201.83, 634.10, 432.22)

@@ -1,4 +1,4 @@
-"""Milliseconds per ``synthgen.lidar.scan`` on one core: the target is 30 ms for an OS1-64 (1024 x 64 beams).
+"""Milliseconds per ``synthgen.sensors.lidar.scan`` on one core: the target is 30 ms for an OS1-64 (1024 x 64 beams).
 
 Scans are cast from the poses a stills render of the demo terrain would use (``PoseSearch``: 1-51 m above
 the surface, the default mount), against the same mesh the render's host side uses; every preset, with
@@ -26,9 +26,9 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 from synthgen.config import RenderConfig  # noqa: E402
-from synthgen.lidar import PRESETS, T_CAM_FROM_LIDAR, T_world_from_lidar, beams, scan  # noqa: E402
-from synthgen.mesh import load_mesh  # noqa: E402
-from synthgen.pose_search import PoseSearch  # noqa: E402
+from synthgen.mesh.load import load_mesh  # noqa: E402
+from synthgen.poses.stills import PoseSearch  # noqa: E402
+from synthgen.sensors.lidar import PRESETS, T_CAM_FROM_LIDAR, T_world_from_lidar, beams, scan  # noqa: E402
 
 DEMO = REPO / "meshes" / "demo_terrain.obj"
 

@@ -80,8 +80,8 @@ class ChildPeak(threading.Thread):
 def measure(mesh: Path, frames: int, out: Path) -> dict:
     """One mesh in this process: cold import, first frame, per-frame cost."""
     from synthgen.config import RenderConfig
-    from synthgen.mesh import load_mesh
-    from synthgen.run import render
+    from synthgen.job.run import render
+    from synthgen.mesh.load import load_mesh
 
     children = ChildPeak()
     children.start()
@@ -124,7 +124,7 @@ def make_mesh(folder: Path, kind: str, faces: int, decimate_to: int | None) -> P
     V, F = terrain(faces) if kind == "grid" else dsm_terrain(faces)
     V = V + UTM if kind == "dsm" else V
     if decimate_to:
-        from synthgen.meshio.proxy import decimate
+        from synthgen.mesh.proxy import decimate
 
         V, F = decimate(V - UTM, F, decimate_to)
         V += UTM

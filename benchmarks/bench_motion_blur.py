@@ -1,4 +1,4 @@
-"""Milliseconds of motion blur (``exposure_time_s``, synthgen.motionblur) per 640 x 480 frame, one core, at
+"""Milliseconds of motion blur (``exposure_time_s``, synthgen.camera.motionblur) per 640 x 480 frame, one core, at
 a few streak lengths: ``CameraEffects.apply`` with only an exposure time, minus nothing (the sRGB decode
 and encode around it are included: what a dataset pays), for a global shutter and for a rolling shutter
 (each row's own instant: per-row poses).
@@ -31,8 +31,8 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_camfx import INTR, frame  # noqa: E402  (the same frame and camera as the other effects' benchmark)
 
-from synthgen.camfx import CameraEffects  # noqa: E402
-from synthgen.motion import constant_velocity  # noqa: E402
+from synthgen.camera.camfx import CameraEffects  # noqa: E402
+from synthgen.camera.motion import constant_velocity  # noqa: E402
 
 HEIGHT_M = 20.0
 EXPOSURE_S = 0.01

@@ -1,4 +1,4 @@
-"""Milliseconds per ``synthgen.radar.simulate`` call on one core: the budget is 20 ms for a 640 x 480
+"""Milliseconds per ``synthgen.sensors.radar.simulate`` call on one core: the budget is 20 ms for a 640 x 480
 frame, so a fresh simulation fits inside the data loader at every training step.
 
 Depth maps are rendered demo-terrain frames (640 x 480, the paper's camera; rendered here unless
@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 from synthgen import open_dataset  # noqa: E402
-from synthgen.radar import PRESETS, normals_from_depth, simulate  # noqa: E402
+from synthgen.sensors.radar import PRESETS, normals_from_depth, simulate  # noqa: E402
 
 DEMO = REPO / "meshes" / "demo_terrain.obj"
 
@@ -36,7 +36,7 @@ DEMO = REPO / "meshes" / "demo_terrain.obj"
 def frames(data: Path | None, count: int, scratch: Path) -> list:
     if data is None:
         from synthgen.config import RenderConfig
-        from synthgen.run import render
+        from synthgen.job.run import render
 
         data = scratch / "demo"
         render(RenderConfig(mesh=str(DEMO), n=count, out=str(data), device="cpu"), progress=False)

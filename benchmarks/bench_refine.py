@@ -25,9 +25,9 @@ sys.path.insert(0, str(REPO))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from synthgen.camera import Distortion, Intrinsics  # noqa: E402
+from synthgen.camera.model import Distortion, Intrinsics  # noqa: E402
+from synthgen.camera.refine import Photo, RefineSettings, _dense, estimate  # noqa: E402
 from synthgen.dataset.reader import open_dataset  # noqa: E402
-from synthgen.refine import Photo, RefineSettings, _dense, estimate  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 from tests.hard_twins import make_hard_twin, pose_error  # noqa: E402
 

@@ -117,7 +117,7 @@ def main() -> None:
         if "dsm" in args.rows:
             V, F = dsm_terrain(1_450_000)
             big = write_obj(tmp / "dsm.obj", V, F)
-            from synthgen.meshio.proxy import decimate
+            from synthgen.mesh.proxy import decimate
 
             (tmp / "small").mkdir()
             small = write_obj(tmp / "small" / "dsm90k.obj", *decimate(V, F, 90_000))

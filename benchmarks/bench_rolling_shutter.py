@@ -23,14 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from synthgen.camera import camera_shader
+from synthgen.camera.model import camera_shader
+from synthgen.camera.motion import constant_velocity, row_times_s
 from synthgen.config import RenderConfig, intrinsics_of
-from synthgen.mesh import load_mesh
-from synthgen.motion import constant_velocity, row_times_s
-from synthgen.pose_search import PoseSearch
-from synthgen.records import Rejections
+from synthgen.job.shards import scene_spec
+from synthgen.mesh.load import load_mesh
+from synthgen.poses.stills import PoseSearch
 from synthgen.render.session import BlenderSession
-from synthgen.render.shards import scene_spec
+from synthgen.sensors.rig import Rejections
 
 DEMO = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.obj"
 CAMERAS = {"pinhole": ("none", ()), "radtan": ("radtan", (-0.2834, 0.0981, 0.00027, -0.00041, -0.0152))}

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from synthgen.config import RenderConfig
-from synthgen.run import render
+from synthgen.job.run import render
 
 DEMO = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.obj"
 

@@ -46,8 +46,8 @@ import cv2
 from common import REPO, dsm_terrain, job_seconds, write_obj  # type: ignore[import-not-found]
 
 import synthgen.dataset.codec as codec
+import synthgen.poses.sequence as sequence
 import synthgen.render.session as session
-import synthgen.sequence as sequence
 from synthgen.config import RenderConfig
 
 DEMO = REPO / "meshes" / "demo_terrain.obj"

@@ -6,7 +6,7 @@ turn, its mean over the valid pixels), at several texture scales, and the demo r
 photos (truth: zero). Each refinement starts from the same integer NCC peak:
 
 - integer: the integer peak itself, unrefined (``shift_px``);
-- dft: ``synthgen.alignment.refine``, the upsampled DFT of all three of the NCC's sums (what synthgen uses);
+- dft: ``synthgen.camera.alignment.refine``, the upsampled DFT of all three of the NCC's sums (what synthgen uses);
 - dft-numerator: the same, but maximising the NCC's numerator alone (its denominator left out);
 - quadratic: a 2-D quadratic (6 coefficients, least squares) through the peak's 3x3 NCC neighbourhood;
 - parabola: a 1-D parabola per axis through the peak and its two neighbours on that axis.
@@ -35,7 +35,7 @@ sys.path.insert(0, str(REPO))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from synthgen.alignment import NccTerms, UpsampledSums, integer_peak, integer_scores, ncc_terms, refine  # noqa: E402
+from synthgen.camera.alignment import NccTerms, UpsampledSums, integer_peak, integer_scores, ncc_terms, refine  # noqa: E402
 from synthgen.dataset.reader import Sample, open_dataset  # noqa: E402
 from tests.conftest import DEMO_MESH  # noqa: E402
 from tests.subpixel_twins import LENS, SHIFTS_PX, render_stills, render_turned_twin, write_site, write_turned_twin  # noqa: E402

@@ -104,7 +104,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(args.data) if args.data else Path(tmp) / "site"
         if not args.data:
-            from synthgen.run import render  # needs bpy
+            from synthgen.job.run import render  # needs bpy
 
             render(
                 RenderConfig(mesh=str(DEMO), n=args.frames, out=str(data), width=640, height=480, seed=0),

@@ -16,11 +16,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from synthgen.camera import blender_camera, blender_matrix_world, camera_shader  # noqa: E402
+from synthgen.camera.model import blender_camera, blender_matrix_world, camera_shader  # noqa: E402
 from synthgen.config import RenderConfig, intrinsics_of  # noqa: E402
 from synthgen.dataset.reader import iter_shard_meta, open_dataset  # noqa: E402
-from synthgen.mesh import load_mesh  # noqa: E402
-from synthgen.run import render  # noqa: E402
+from synthgen.job.run import render  # noqa: E402
+from synthgen.mesh.load import load_mesh  # noqa: E402
 
 LOOP = Path(__file__).with_name("cycles_loop.py")
 

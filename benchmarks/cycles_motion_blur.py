@@ -30,9 +30,9 @@ import mathutils  # noqa: E402
 import numpy as np  # noqa: E402
 from cycles_loop import setup  # noqa: E402
 
-from synthgen.camera import Intrinsics, blender_camera, blender_matrix_world  # noqa: E402
-from synthgen.motion import constant_velocity  # noqa: E402
-from synthgen.motionblur import motion_blur  # noqa: E402
+from synthgen.camera.model import Intrinsics, blender_camera, blender_matrix_world  # noqa: E402
+from synthgen.camera.motion import constant_velocity  # noqa: E402
+from synthgen.camera.motionblur import motion_blur  # noqa: E402
 
 INTR = Intrinsics(128, 48, 100.0, 100.0, 63.5, 23.5)
 H_M = 2.0

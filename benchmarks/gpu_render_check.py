@@ -25,7 +25,7 @@ from synthgen.config import RenderConfig  # noqa: E402
 from synthgen.dataset.reader import open_dataset  # noqa: E402
 from synthgen.dataset.verify import verify  # noqa: E402
 from synthgen.errors import SynthgenError  # noqa: E402
-from synthgen.run import render  # noqa: E402
+from synthgen.job.run import render  # noqa: E402
 
 DEMO = REPO / "meshes" / "demo_terrain.obj"
 RIG_LENS = {

@@ -19,11 +19,11 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from synthgen.commands.preview import lidar_overlay  # noqa: E402
 from synthgen.config import RenderConfig, intrinsics_of  # noqa: E402
 from synthgen.dataset.reader import open_dataset  # noqa: E402
-from synthgen.lidar import sparse_depth  # noqa: E402
-from synthgen.preview import lidar_overlay  # noqa: E402
-from synthgen.run import render  # noqa: E402
+from synthgen.job.run import render  # noqa: E402
+from synthgen.sensors.lidar import sparse_depth  # noqa: E402
 
 DEMO = REPO / "meshes" / "demo_site.obj"
 

@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from synthgen import open_dataset  # noqa: E402
-from synthgen.radar import DEFAULT_PRESET, T_CAM_FROM_RADAR, camera_of, load_model, simulate  # noqa: E402
+from synthgen.sensors.radar import DEFAULT_PRESET, T_CAM_FROM_RADAR, camera_of, load_model, simulate  # noqa: E402
 from synthgen.train.radar import sample_corner_points  # noqa: E402
 
 PAPER = {"Industrial Hall": 2.96, "Agricultural Field": 1.07, "Rhône Glacier": 2.37}  # Table 1, real radar

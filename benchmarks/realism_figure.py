@@ -34,8 +34,8 @@ from PIL import Image
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from synthgen.camfx import CameraEffects, vignetting_polynomial  # noqa: E402
-from synthgen.realism import (  # noqa: E402
+from synthgen.camera.camfx import CameraEffects, vignetting_polynomial  # noqa: E402
+from synthgen.commands.realism import (  # noqa: E402
     evaluate,
     fit_camera,
     narrowing,
@@ -70,7 +70,7 @@ def cpu_s() -> float:
 def flat_noise_sd(effects: CameraEffects, code: int) -> float:
     """The noise a camera leaves in its 8-bit image of a uniform grey (codes, green, the middle 200 x 200
     px): what its photos hold, after its blur and JPEG, and what a twin's residual can show of it."""
-    from synthgen.camera import Intrinsics
+    from synthgen.camera.model import Intrinsics
 
     flat = np.full((240, 320, 3), code, np.uint8)
     intr = Intrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)

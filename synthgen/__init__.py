@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from synthgen.config import RenderConfig
     from synthgen.dataset.reader import Dataset, Sample, open_dataset
     from synthgen.errors import SynthgenError
-    from synthgen.run import RenderSummary, render
+    from synthgen.job.run import RenderSummary, render
 
 __version__ = "0.1.0"
 __all__ = ["Dataset", "RenderConfig", "RenderSummary", "Sample", "SynthgenError", "open_dataset", "render"]
@@ -29,8 +29,8 @@ _HOMES = {
     "Sample": "synthgen.dataset.reader",
     "open_dataset": "synthgen.dataset.reader",
     "SynthgenError": "synthgen.errors",
-    "RenderSummary": "synthgen.run",
-    "render": "synthgen.run",
+    "RenderSummary": "synthgen.job.run",
+    "render": "synthgen.job.run",
 }
 
 

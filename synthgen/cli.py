@@ -313,7 +313,7 @@ def _add_merge_verify(sub: Any) -> None:
 def _cmd_merge(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from synthgen.output import finalize
+    from synthgen.job.output import finalize
 
     manifest = finalize(Path(args.dir))
     print(
@@ -338,7 +338,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
     """Settings in rising precedence: defaults, --config, --camera (at the resolution asked), flags."""
-    from synthgen.calibration import load_camera
+    from synthgen.camera.calibration import load_camera
     from synthgen.config import FIELDS, TUPLE_SETTINGS, load_yaml, parse_outputs
 
     settings = load_yaml(args.config) if args.config else {}
@@ -371,12 +371,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from synthgen.config import make_config
 
     config = make_config(_render_settings(args))  # bad settings fail here, before the renderer's imports
-    from synthgen.output import Part
-    from synthgen.parallel import slurm_part
-    from synthgen.run import render
+    from synthgen.job.output import Part
+    from synthgen.job.parallel import slurm_part
+    from synthgen.job.run import render
 
     if args.dry_run:
-        from synthgen.preview import dry_run, format_dry_run
+        from synthgen.commands.preview import dry_run, format_dry_run
 
         print(format_dry_run(dry_run(config, args.png or f"{str(config.out).rstrip('/')}-dryrun.png")), file=sys.stderr)
         return 0
@@ -421,7 +421,7 @@ def shift_words(shift_px: list[float]) -> str:
 def alignment_line(alignment: dict[str, Any]) -> str:
     """The job's median sub-pixel shift (a systematic offset shows there), then the shots whose
     sub-pixel shift is ``MISREGISTERED_PX`` or more long, by index and photo (``stats.alignment``)."""
-    from synthgen.alignment import MISREGISTERED_PX
+    from synthgen.camera.alignment import MISREGISTERED_PX
 
     dx, dy = alignment["subpixel_shift_median_px"]
     median = f"median sub-pixel shift [{dx:+.2f}, {dy:+.2f}] px (the render {shift_words([dx, dy])} of the photo)"
@@ -505,7 +505,7 @@ def blur_lines(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
 
 
 def _sequence_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
-    from synthgen.sequence import sequence_report
+    from synthgen.poses.sequence import sequence_report
 
     return [*sequence_report(s, cfg), *blur_lines(s, cfg)]
 
@@ -535,21 +535,21 @@ def report(summary: Any) -> str:
 # ``synthgen render`` and ``synthgen --help`` start in a fraction of a second; tests/test_cli.py checks
 # that these help lines are the ones the modules register.
 LAZY_COMMANDS: dict[str, tuple[str, str]] = {
-    "preview": ("synthgen.preview", "draw a dataset's samples, camera poses and histograms into a PNG"),
+    "preview": ("synthgen.commands.preview", "draw a dataset's samples, camera poses and histograms into a PNG"),
     "export": (
-        "synthgen.export",
+        "synthgen.commands.export",
         ("write a dataset as plain folders, the paper's blearn layout, or a sequence dataset as EuRoC / TUM"),
     ),
-    "inspect": ("synthgen.inspect_mesh", "what a mesh holds and which altitudes can see it whole"),
+    "inspect": ("synthgen.commands.inspect_mesh", "what a mesh holds and which altitudes can see it whole"),
     "eval-realism": (
-        "synthgen.realism",
+        "synthgen.commands.realism",
         "how close a twin's renders are to their photos: SSIM, CIEDE2000, sharpness",
     ),
     "fit-camera": (
-        "synthgen.realism",
+        "synthgen.commands.realism",
         "fit camera effects to a twin: exposure, white balance, gamma, vignetting, noise, blur, JPEG",
     ),
-    "view": ("synthgen.view", "see a dataset in 3D in Rerun: mesh, cameras, images, depth as points"),
+    "view": ("synthgen.commands.view", "see a dataset in 3D in Rerun: mesh, cameras, images, depth as points"),
     "train": ("synthgen.train.cli", "train the radar-fused depth network on synthgen datasets"),
     "eval": ("synthgen.train.cli", "evaluate a checkpoint: AbsRel, delta1, RMSE per dataset"),
 }

@@ -13,18 +13,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from synthgen.camera import Distortion, Intrinsics
-from synthgen.camfx import CameraEffects, load_effects
+from synthgen.camera.camfx import CameraEffects, load_effects
+from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.errors import SynthgenError
-from synthgen.geodesy import ALTITUDE_REFERENCES
-from synthgen.lidar import T_CAM_FROM_LIDAR, LidarModel
-from synthgen.lidar import load_model as load_lidar_model
-from synthgen.radar import T_CAM_FROM_RADAR, RadarModel, load_model
-from synthgen.rigid import check_rigid
+from synthgen.mesh.geodesy import ALTITUDE_REFERENCES
+from synthgen.sensors import lidar, radar
+from synthgen.sensors.lidar import LidarModel
+from synthgen.sensors.lidar import load_model as load_lidar_model
+from synthgen.sensors.radar import RadarModel, load_model
 from synthgen.yamlfile import read_yaml
 
 if TYPE_CHECKING:
-    from synthgen.refine import RefineSettings
+    from synthgen.camera.refine import RefineSettings
 
 # The paper's camera: a 4.1439 mm lens on a 4.968 x 3.726 mm sensor, at 640 x 480 pixels.
 PAPER_FOCAL_MM = 4.1439
@@ -86,7 +86,7 @@ class RenderConfig:
     fy: float | None = None
     cx: float | None = None
     cy: float | None = None
-    distortion_model: str = "none"  # none | radtan | equidistant (see synthgen.camera)
+    distortion_model: str = "none"  # none | radtan | equidistant (see synthgen.camera.model)
     distortion: tuple[float, ...] = ()  # coefficients in the calibration tools' order
     samples: int = 1
     shading: str = "baked"
@@ -121,7 +121,7 @@ class RenderConfig:
     imu: float | None = None  # IMU samples per second (<key>.imu.npy); None: no IMU
     imu_extrinsics: tuple[float, ...] | None = None  # T_cam_from_imu, 16 numbers row-major; None: identity
     imu_noise: str | None = None  # Kalibr imu.yaml: white noise and bias random walks
-    camera_effects: str | None = None  # a camera effects preset or YAML file (synthgen.camfx); None: ideal camera
+    camera_effects: str | None = None  # a camera effects preset or YAML file (camera.camfx); None: ideal camera
     # A flight log as the trajectory (PX4 ULog, ROS 1/2 bag, MCAP): see docs/replay.md
     topic: str | None = None  # the bag's pose topic (PoseStamped, Odometry, TFMessage)
     frame: str | None = None  # with a tf topic: the child frame to follow
@@ -136,11 +136,11 @@ class RenderConfig:
     strict: bool = False
     lidar: str | None = None  # a LiDAR preset, Ouster metadata .json or model .yaml: a scan stored with every sample
     lidar_extrinsics: tuple[float, ...] | None = None  # T_cam_from_lidar, 16 numbers row-major; None: the default mount
-    # The texture's resolution against the camera's (synthgen.gsd): record texture_gsd_m, pixel_gsd_m and
+    # The texture's resolution against the camera's (synthgen.poses.gsd): record texture_gsd_m, pixel_gsd_m and
     # blur_ratio per sample; --max-blur R also rejects candidate poses whose ratio is above R.
     texture_gsd: bool = False
     max_blur: float | None = None
-    # Twins: each shot's pose registered to its photo (synthgen.refine); --refine-max M DEG bounds the correction.
+    # Twins: each shot's pose registered to its photo (synthgen.camera.refine); --refine-max M DEG bounds it.
     refine_poses: bool = False
     refine_max: tuple[float, float] | None = None
 
@@ -330,7 +330,7 @@ class RenderConfig:
         if self.imu is None and (self.imu_extrinsics is not None or self.imu_noise is not None):
             raise SynthgenError("--imu-extrinsics and --imu-noise need --imu HZ")
         if self.imu is not None:  # its mount and its noise file, read before the output folder is made
-            from synthgen.imu import ImuSettings  # scipy's splines: imported only for a job with an IMU
+            from synthgen.sensors.imu import ImuSettings  # scipy's splines: imported only for a job with an IMU
 
             ImuSettings.of(self.imu, self.imu_extrinsics, self.imu_noise)
 
@@ -377,7 +377,7 @@ class RenderConfig:
         """--refine-poses's settings, checked (None: off)."""
         if not self.refine_poses and self.refine_max is None:
             return None
-        from synthgen.refine import RefineSettings  # OpenCV's features: imported only for a job that refines
+        from synthgen.camera.refine import RefineSettings  # OpenCV's features: imported only for a job that refines
 
         return RefineSettings.of(self.refine_poses, self.refine_max)
 
@@ -502,15 +502,7 @@ def radar_of(config: RenderConfig) -> tuple[RadarModel, np.ndarray] | None:
         if config.radar_extrinsics is not None:
             raise SynthgenError("--radar-extrinsics needs --radar PRESET|FILE.yaml")
         return None
-    model = load_model(config.radar)
-    if config.radar_extrinsics is None:
-        return model, T_CAM_FROM_RADAR
-    T = np.asarray(config.radar_extrinsics, dtype=np.float64)
-    if T.shape != (16,) or not np.isfinite(T).all():
-        raise SynthgenError(
-            f"--radar-extrinsics takes the 16 numbers of T_cam_from_radar (row-major 4x4), got {len(T)}"
-        )
-    return model, check_rigid(T, "--radar-extrinsics")
+    return load_model(config.radar), radar.MOUNT.T_cam_from_sensor(config.radar_extrinsics)
 
 
 def effects_of(config: RenderConfig) -> CameraEffects | None:
@@ -524,14 +516,7 @@ def lidar_of(config: RenderConfig) -> tuple[LidarModel, np.ndarray] | None:
         if config.lidar_extrinsics is not None:
             raise SynthgenError("--lidar-extrinsics needs --lidar PRESET|FILE")
         return None
-    model = load_lidar_model(config.lidar)
-    if config.lidar_extrinsics is None:
-        return model, T_CAM_FROM_LIDAR
-    values = config.lidar_extrinsics
-    if not (isinstance(values, (tuple, list)) and len(values) == 16):
-        count = len(values) if isinstance(values, (tuple, list)) else 1
-        raise SynthgenError(f"--lidar-extrinsics takes the 16 numbers of T_cam_from_lidar (row-major 4x4), got {count}")
-    return model, check_rigid(np.asarray(values, dtype=np.float64).reshape(4, 4), "--lidar-extrinsics")
+    return load_lidar_model(config.lidar), lidar.MOUNT.T_cam_from_sensor(config.lidar_extrinsics)
 
 
 def intrinsics_of(config: RenderConfig) -> Intrinsics:

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgen.calibration import CameraCalibration
-from synthgen.camera import Distortion
+from synthgen.camera.calibration import CameraCalibration
+from synthgen.camera.model import Distortion
 
 pytest_plugins = ["pytester", "tests.slow_check"]  # pytester: tests/test_slow_check.py runs inner suites
 
@@ -238,7 +238,7 @@ def write_glb(path: Path, vertices_gltf: np.ndarray, faces: np.ndarray, translat
 def render_radar_flights(out: Path) -> Path:
     """2 random-flight sequences of 5 frames, 64 x 48 at 10 Hz, with flow, the IMU and stored radar returns."""
     from synthgen.config import RenderConfig
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     cfg = RenderConfig(
         mesh=str(DEMO_MESH),

@@ -1,4 +1,4 @@
-"""Flight logs written in the tests, independently of synthgen.logs: a PX4 ULog writer written from PX4's
+"""Flight logs written in the tests, independently of synthgen.poses.logs: a PX4 ULog writer written from PX4's
 "ULog File Format" page, ROS bags and MCAP through rosbags' own writers, and a flight whose poses and IMU
 are known in closed form (analytic derivatives, not synthgen's splines)."""
 

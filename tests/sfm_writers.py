@@ -1,5 +1,5 @@
 """Independent writers and checks for the pose-source tests: each format written from its own
-documentation (never with synthgen.sfm's code), known poses, and OpenCV's projections."""
+documentation (never with synthgen.poses.sfm's code), known poses, and OpenCV's projections."""
 
 from __future__ import annotations
 

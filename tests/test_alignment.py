@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from synthgen.alignment import align
+from synthgen.camera.alignment import align
 from synthgen.cli import alignment_line
-from synthgen.preview import alignment_title
-from synthgen.records import twin_distribution
+from synthgen.commands.preview import alignment_title
+from synthgen.sensors.rig import twin_distribution
 
 
 def grad(rgb: np.ndarray) -> np.ndarray:

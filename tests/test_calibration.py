@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from synthgen.calibration import load_camera
+from synthgen.camera.calibration import load_camera
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, reference_depth
 
 # A square-pixel calibration at the paper's sensor resolution (1280 x 960, four times the network's).

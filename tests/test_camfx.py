@@ -1,4 +1,4 @@
-"""Camera effects (``--camera-effects``, synthgen.camfx): each effect against its definition, computed
+"""Camera effects (``--camera-effects``, synthgen.camera.camfx): each effect against its definition, computed
 here from the definitions (IEC 61966-2-1's sRGB formulas, the Poisson-Gaussian variance law, the
 vignetting polynomial on radii from OpenCV's own undistortion, Pillow's JPEG encoder), determinism, bad
 input, and one tiny render with effects on and off."""
@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from synthgen.camera import Distortion, Intrinsics
-from synthgen.camfx import (
+from synthgen.camera.camfx import (
     PRESETS,
     CameraEffects,
     Response,
@@ -27,6 +26,7 @@ from synthgen.camfx import (
     standard_normal,
     vignetting_map,
 )
+from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.cli import main
 from synthgen.errors import SynthgenError
 from tests.conftest import cli_in_process
@@ -295,7 +295,7 @@ STRIPPED = {
 def test_the_strips_change_the_cost_not_the_values(name, monkeypatch):
     """The linear steps run ``STRIP_ROWS`` rows at a time: any strip height (one row, one not dividing
     the frame, the whole frame) gives the same bytes, noise included (drawn once in pixel order)."""
-    import synthgen.camfx as camfx
+    import synthgen.camera.camfx as camfx
 
     fx = PRESETS.get(name) or STRIPPED[name]
     rgb = np.random.default_rng(1).integers(0, 256, (H + 3, W - 1, 3), dtype=np.uint8)
@@ -361,7 +361,7 @@ def test_a_render_with_effects_off_and_on(tmp_path):
     the manifest; the default's records name no camera effects at all."""
     from synthgen.config import RenderConfig
     from synthgen.dataset.codec import decode_png
-    from synthgen.run import render
+    from synthgen.job.run import render
     from tests.conftest import DEMO_MESH
 
     def job(out, **kw):
@@ -442,7 +442,7 @@ def test_motion_draws_leave_earlier_draws_as_they_were():
 def test_the_response_table_equals_the_response_at_every_level():
     """``_lut`` evaluates only near its staircase's steps: every one of its 65536 entries must still be
     the response's own 8-bit code there (sRGB, gammas from 0.3 to 3, measured tables)."""
-    from synthgen.camfx import LUT_LEVELS, Response, _codes, _lut
+    from synthgen.camera.camfx import LUT_LEVELS, Response, _codes, _lut
 
     gammas = np.random.default_rng(0).uniform(0.3, 3.0, 60)
     responses = [Response(), *(Response("gamma", float(g)) for g in gammas)]

@@ -295,7 +295,7 @@ def test_the_outputs_a_job_may_ask_for_are_the_table_s():
 def test_the_makers_of_members_encode_through_the_table():
     """The modules that turn frames into members use ``members.encoded``, not the codec's encoders by name."""
     package = Path(__file__).resolve().parents[1] / "synthgen"
-    for name in ("records.py", "sequence.py", "flight.py"):
+    for name in ("sensors/rig.py", "poses/sequence.py", "poses/twin.py"):
         tree = ast.parse((package / name).read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.module == "synthgen.dataset.codec":

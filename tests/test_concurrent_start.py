@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow  # render jobs started at once
 TRIALS = 12  # each four fresh jobs at once (about 8 s); 20 took 2.7 min
 LAUNCHER = """
 import os, sys, time
-import synthgen.cli, synthgen.run  # everything imported before the barrier
+import synthgen.cli, synthgen.job.run  # everything imported before the barrier
 ready, go = sys.argv[1], sys.argv[2]
 parent = os.getppid()
 open(ready, "w").close()

@@ -81,7 +81,7 @@ def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
 
 
 def test_texels_are_at_most_3_cm_everywhere():
-    from synthgen.mesh import load_mesh
+    from synthgen.mesh.load import load_mesh
 
     # the project's own texel code (what --texture-gsd and --max-blur use)
     mesh = load_mesh(SITE, "z")
@@ -160,7 +160,7 @@ def high_frequency(rgb: np.ndarray) -> float:
 def test_the_site_renders_detail_at_10_m(tmp_path):
     from synthgen.config import RenderConfig
     from synthgen.dataset.reader import open_dataset
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     energy = {}
     for mesh in (SITE, DEMO_MESH):
@@ -177,8 +177,8 @@ def test_the_site_renders_detail_at_10_m(tmp_path):
 def test_the_view_shows_the_site_with_its_uvs():
     """``synthgen view`` draws the site textured: trimesh splits its vertices along the cells' UV seams, and
     every corner keeps the position and UV the OBJ gives it (Rerun's v from the top)."""
-    from synthgen.mesh import load_mesh
-    from synthgen.view import TEXTURE_PX, textured
+    from synthgen.commands.view import TEXTURE_PX, textured
+    from synthgen.mesh.load import load_mesh
 
     shown = textured(load_mesh(SITE, "z"))
     assert shown is not None

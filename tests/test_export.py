@@ -12,12 +12,12 @@ import cv2
 import numpy as np
 import pytest
 
+from synthgen.commands.export import export, register
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.export import export, register
-from synthgen.run import render
-from synthgen.sfm import read_poses
+from synthgen.job.run import render
+from synthgen.poses.sfm import read_poses
 from tests.conftest import DEMO_MESH
 
 pytestmark = pytest.mark.slow  # a session fixture renders the dataset every test exports

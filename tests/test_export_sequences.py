@@ -308,7 +308,7 @@ def test_a_rational_lens_has_no_euroc_model(tmp_path):
 def test_euroc_yaml_numbers_read_back_as_the_same_floats(tmp_path):
     """An IMU's noise in Kalibr's magnitudes (1e-05 is a string to PyYAML unless written 1.0e-05) and a lens's
     coefficients come back from PyYAML and from OpenCV as the floats that were written."""
-    from synthgen.export import IMU_NOISE_KEYS, camera_sensor_yaml, imu_sensor_yaml
+    from synthgen.commands.export import IMU_NOISE_KEYS, camera_sensor_yaml, imu_sensor_yaml
 
     noise = dict(zip(IMU_NOISE_KEYS, (1.6968e-04, 1.9393e-05, 2.0e-3, 3e-03)))
     imu = tmp_path / "imu.yaml"

@@ -468,7 +468,7 @@ def test_preview_shows_photo_render_depth_and_overlay_per_shot(flight, tmp_path)
     done = run_cli("preview", str(flight["out"]), "--png", str(png), "--n", "4")
     assert done.returncode == 0, done.stderr
     image = cv2.imread(str(png))[:, :, ::-1].astype(np.int64)
-    from synthgen.preview import preview_dataset
+    from synthgen.commands.preview import preview_dataset
 
     panels = preview_dataset(flight["out"], tmp_path / "again.png", n=4)["panels"]
     for key in [f"{i:09d}" for i in range(4)]:

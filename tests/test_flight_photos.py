@@ -22,10 +22,10 @@ import pytest
 import tifffile
 from PIL import Image
 
+from synthgen.commands.export import export
+from synthgen.commands.preview import preview_dataset
 from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.dataset.verify import verify
-from synthgen.export import export
-from synthgen.preview import preview_dataset
 from tests.conftest import grid_terrain, noise_texture, run_cli, wavy, write_textured_obj
 from tests.test_sfm_readers import write_opensfm
 
@@ -321,7 +321,7 @@ def test_the_original_reconstruction_takes_images_by_their_shot_names(odm, tmp_p
     for name in odm["names"][1:]:
         shutil.copy(project / UNDISTORTED / "images" / f"{name}.tif", project / "images" / f"{name}.tif")
     shutil.copy(project / UNDISTORTED / "images" / f"{odm['names'][0]}.tif", project / "images" / odm["names"][0])
-    from synthgen.sfm import read_poses
+    from synthgen.poses.sfm import read_poses
 
     shots = read_poses(project / "opensfm" / "reconstruction.json").shots
     assert [s.image for s in shots] == [project / "images" / odm["names"][0], None, None]
@@ -331,7 +331,7 @@ def test_the_original_reconstruction_takes_images_by_their_shot_names(odm, tmp_p
 
 
 def test_an_added_format_is_found_in_any_case_the_usual_one_first(tmp_path):
-    from synthgen.sfm.common import find_image
+    from synthgen.poses.sfm.common import find_image
 
     (tmp_path / "a.JPG.Tif").write_bytes(b"")
     (tmp_path / "b.JPG.png").write_bytes(b"")

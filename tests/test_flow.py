@@ -1,4 +1,4 @@
-"""Optical flow of a static scene (synthgen.flow) against independent computations.
+"""Optical flow of a static scene (synthgen.sensors.flow) against independent computations.
 
 Depth of both frames comes from trimesh's exact caster through OpenCV's own undistortion
 (``conftest.reference_depth``), the expected flow from the hit points projected by OpenCV
@@ -18,10 +18,10 @@ import OpenEXR
 import pytest
 import trimesh
 
-from synthgen import flow as flowmod
-from synthgen.camera import R_WORLD_FROM_NADIR_CAM, Distortion, Intrinsics, rot_x, rot_y, rot_z
+from synthgen.camera.model import R_WORLD_FROM_NADIR_CAM, Distortion, Intrinsics, rot_x, rot_y, rot_z
 from synthgen.dataset.codec import decode_flow_exr, decode_mask_png, encode_flow_exr, encode_mask_png
-from synthgen.flow import LEAVES, NO_SURFACE, OCCLUDED, VALID, colour_wheel, flow_to_color, forward_flow
+from synthgen.sensors import flow as flowmod
+from synthgen.sensors.flow import LEAVES, NO_SURFACE, OCCLUDED, VALID, colour_wheel, flow_to_color, forward_flow
 from tests.conftest import grid_terrain, noise_texture, opencv_rays, reference_depth, write_textured_obj
 
 W, H = 160, 120

@@ -1,5 +1,5 @@
 """A sequence's flow is computed and encoded on a thread beside the next frame's members
-(``synthgen.sequence.FLOW_BESIDE``): the bytes must be those of the plain, one-after-the-other path.
+(``synthgen.poses.sequence.FLOW_BESIDE``): the bytes must be those of the plain, one-after-the-other path.
 
 The flow EXR is read back here by a parser of its own (the EXR layout, Python's zlib, the ZIP codec's
 predictor and byte split written out from the OpenEXR file-layout document), which shows what the
@@ -20,9 +20,9 @@ import OpenEXR
 import pytest
 
 import synthgen.dataset.codec as codec
-import synthgen.sequence as sequence
+import synthgen.poses.sequence as sequence
 from synthgen.dataset.codec import decode_flow_exr, encode_depth_exr, encode_flow_exr, encode_png
-from synthgen.mesh import load_mesh
+from synthgen.mesh.load import load_mesh
 from synthgen.render.session import Frame
 from tests.test_sequence import sequence_config
 

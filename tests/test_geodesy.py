@@ -1,4 +1,4 @@
-"""synthgen.geodesy: WGS84 into a mesh's CRS and origin, checked against the Krueger series written in
+"""synthgen.mesh.geodesy: WGS84 into a mesh's CRS and origin, checked against the Krueger series written in
 tests/dji_photos.py (no pyproj), the CRS read from ODM's coords.txt, a .prj's WKT or --crs, and the
 refusal of a flight that misses the mesh."""
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from synthgen.errors import SynthgenError
-from synthgen.geodesy import (
+from synthgen.mesh.geodesy import (
     check_over_mesh,
     crs_of_mesh,
     footprint_distance_m,
@@ -19,8 +19,8 @@ from synthgen.geodesy import (
     true_north_grid_azimuth_deg,
     utm_epsg,
 )
-from synthgen.meshio.georef import find_sidecars
-from synthgen.raycast import RayCaster
+from synthgen.mesh.georef import find_sidecars
+from synthgen.mesh.raycast import RayCaster
 from tests.dji_photos import A_WGS84, F_WGS84, convergence_deg, utm
 
 # An ESRI .prj, as ArcGIS, Pix4D and Metashape write it, by hand (not pyproj's).

@@ -16,16 +16,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from synthgen.camera import Intrinsics
+from synthgen.camera.model import R_WORLD_FROM_NADIR_CAM, Intrinsics
+from synthgen.camera.visibility import sees_only_mesh
 from synthgen.config import RenderConfig, make_config
-from synthgen.gsd import GSD_KEYS, view_gsd
-from synthgen.mesh import load_mesh
-from synthgen.meshio.texels import obj_texels
-from synthgen.pose_search import PoseSearch
-from synthgen.poses import R_WORLD_FROM_NADIR_CAM, draw_candidate
-from synthgen.raycast import RayCaster
-from synthgen.records import distribution, sample_meta
-from synthgen.visibility import sees_only_mesh
+from synthgen.mesh.load import load_mesh
+from synthgen.mesh.raycast import RayCaster
+from synthgen.mesh.texels import obj_texels
+from synthgen.poses.gsd import GSD_KEYS, view_gsd
+from synthgen.poses.stills import PoseSearch, draw_candidate
+from synthgen.sensors.rig import distribution, sample_meta
 from tests.conftest import cli_in_process, write_ply
 
 SIZE_M = 100.0  # the plane's side
@@ -264,7 +263,7 @@ def test_dry_run_draws_the_ratio_against_altitude(plane, tmp_path):
 def test_render_records_the_ratio_and_verifies(plane, tmp_path):
     from synthgen.cli import report
     from synthgen.dataset.verify import verify
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     config = settings(plane, tmp_path / "ds", n=3, max_blur=1.0, shard_size=2)
     summary = render(config, progress=False)
@@ -285,8 +284,8 @@ def test_render_records_the_ratio_and_verifies(plane, tmp_path):
     # the preview's panel titles say each sample's ratio
     from matplotlib.figure import Figure
 
+    from synthgen.commands.preview import _draw_sample
     from synthgen.dataset.reader import open_dataset
-    from synthgen.preview import _draw_sample
 
     sample = next(open_dataset(tmp_path / "ds").iter_samples())
     fig = Figure()
@@ -313,7 +312,7 @@ def test_verify_holds_samples_to_max_blur():
 @pytest.mark.slow
 def test_a_flights_shots_record_the_ratio(plane, tmp_path):
     """--texture-gsd on a twin: each shot's ratio from its own pose (nadir at 10 and 30 m: 2 and 0.67)."""
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     header = ["image", "width", "height", "fx", "fy", "cx", "cy"] + [f"T{r}{c}" for r in range(4) for c in range(4)]
     rows = [",".join(header)]
@@ -359,7 +358,7 @@ def test_gltf_base_colour_texture(tmp_path):
 def test_a_sequences_frames_record_the_ratio(plane, tmp_path):
     """--texture-gsd on a nadir survey 20 m over the plane: every frame sees texel * f / 20 = 1."""
     from synthgen.dataset.verify import verify
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     config = make_config({
         "mesh": str(plane), "out": str(tmp_path / "seq"), "trajectory": "survey", "frames": 3, "flight_height": 20.0,
@@ -383,8 +382,8 @@ def test_a_sequences_frames_record_the_ratio(plane, tmp_path):
 def test_on_a_proxy_the_gsd_is_cast_on_the_full_mesh(tmp_path, monkeypatch):
     """Pose checks on a decimated proxy (huge meshes): the footprints are the full mesh's triangles', so the
     GSD is cast on the full mesh. Left half 0.1 m texels, right half 0.2 m: a nadir view over each."""
-    import synthgen.meshio.proxy as proxy_module
-    import synthgen.pose_search as pose_search_module
+    import synthgen.mesh.proxy as proxy_module
+    import synthgen.poses.stills as pose_search_module
 
     n = 21
     xs = np.linspace(0.0, 100.0, n)

@@ -11,9 +11,12 @@ import pytest
 from scipy.interpolate import BPoly
 from scipy.spatial.transform import Rotation
 
+from synthgen.camera.trajectory import GimbalAttitude, Trajectory
 from synthgen.config import RenderConfig, intrinsics_of
 from synthgen.errors import SynthgenError
-from synthgen.imu import (
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.planners import OrbitFlight, RandomFlight, mesh_only, plan_orbit, plan_random
+from synthgen.sensors.imu import (
     STANDARD_GRAVITY_MPS2,
     ImuNoise,
     add_imu_noise,
@@ -23,9 +26,6 @@ from synthgen.imu import (
     imu_times_s,
     read_imu_noise,
 )
-from synthgen.planners import OrbitFlight, RandomFlight, mesh_only, plan_orbit, plan_random
-from synthgen.raycast import RayCaster
-from synthgen.trajectory import GimbalAttitude, Trajectory
 from tests.conftest import grid_terrain, wavy
 
 G = STANDARD_GRAVITY_MPS2

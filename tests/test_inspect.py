@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from synthgen.camera import Intrinsics
-from synthgen.meshio.footprint import reach_per_metre
+from synthgen.camera.model import Intrinsics
+from synthgen.commands.footprint import reach_per_metre
 from tests.conftest import grid_terrain, noise_texture, run_cli, write_textured_obj
 
 UTM = np.array([466123.37, 5160456.81, 1500.0])

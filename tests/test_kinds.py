@@ -4,8 +4,10 @@ new pose source cannot be half-added."""
 
 from __future__ import annotations
 
-from synthgen import cli, output, preview
+from synthgen import cli
+from synthgen.commands import preview
 from synthgen.dataset import verify
+from synthgen.job import output
 
 
 def test_every_kind_is_in_every_table():

@@ -92,21 +92,89 @@ def test_the_cycle_finder_finds_cycles():
 
 def test_no_two_modules_import_each_other():
     graph = import_graph()
-    assert "synthgen.run" in graph and "synthgen.render.worker" in graph
+    assert "synthgen.job.run" in graph and "synthgen.render.worker" in graph
     assert cycles(graph) == []
+
+
+# The rooms, from the ground up: a module imports only from its own room or the rooms below it.
+# Blender's process (its launcher and the script it runs) is the ground, with the plain helpers; the
+# rig reads the job's settings, so it stands above the config, which reads the sensors' models.
+ROOMS = [
+    (
+        "ground",
+        (
+            "synthgen.errors",
+            "synthgen.files",
+            "synthgen.yamlfile",
+            "synthgen.rigid",
+            "synthgen.render.process",
+            "synthgen.render.worker",
+        ),
+    ),
+    ("mesh", ("synthgen.mesh",)),
+    ("camera", ("synthgen.camera",)),
+    ("dataset", ("synthgen.dataset",)),
+    ("render", ("synthgen.render",)),
+    ("sensors", ("synthgen.sensors",)),
+    ("config", ("synthgen.config",)),
+    ("rig", ("synthgen.sensors.rig",)),
+    ("poses", ("synthgen.poses",)),
+    ("job", ("synthgen.job",)),
+    ("train", ("synthgen.train",)),  # the model and its data loading: read datasets, render none
+    ("commands", ("synthgen.commands",)),
+    ("face", ("synthgen.cli", "synthgen.__main__", "synthgen")),
+]
+
+
+def room_of(module: str) -> int:
+    """The floor of ``module``'s room: the longest prefix that names it wins."""
+    best, floor = -1, -1
+    for i, (_, prefixes) in enumerate(ROOMS):
+        for prefix in prefixes:
+            if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > best:
+                best, floor = len(prefix), i
+    assert floor >= 0, f"{module} is in no room"
+    return floor
+
+
+def test_every_module_has_a_room_and_the_top_level_is_small():
+    graph = import_graph()
+    for name in graph:
+        room_of(name)
+    top = list(PACKAGE.glob("*.py"))
+    assert len(top) <= 12, sorted(p.name for p in top)
+
+
+def test_no_import_runs_back_up():
+    graph = import_graph()
+    back_up = sorted(
+        f"{a} ({ROOMS[room_of(a)][0]}) imports {b} ({ROOMS[room_of(b)][0]})"
+        for a, imported in graph.items()
+        for b in imported
+        if room_of(b) > room_of(a)
+    )
+    assert back_up == []
+
+
+def test_the_room_finder_places_modules():
+    assert ROOMS[room_of("synthgen.sensors.rig")][0] == "rig"
+    assert ROOMS[room_of("synthgen.sensors.lidar")][0] == "sensors"
+    assert ROOMS[room_of("synthgen.render.process")][0] == "ground"
+    assert ROOMS[room_of("synthgen.render.session")][0] == "render"
+    assert ROOMS[room_of("synthgen")][0] == "face"
 
 
 def test_layers():
     graph = import_graph()
-    for reader in [m for m in graph if m.startswith("synthgen.meshio")] + ["synthgen.mesh"]:
+    for reader in [m for m in graph if m.startswith("synthgen.mesh")]:  # the mesh: no camera, no render session
         below = reaches(graph, reader)
         assert "synthgen.render.session" not in below, f"{reader} reaches the render session"
-        assert "synthgen.visibility" not in below, f"{reader} reaches the pose checks"
-    for reader in [m for m in graph if m.startswith("synthgen.sfm")]:  # pose sources: pure file readers
+        assert "synthgen.camera.visibility" not in below, f"{reader} reaches the pose checks"
+    for reader in [m for m in graph if m.startswith("synthgen.poses.sfm")]:  # pose sources: pure file readers
         below = reaches(graph, reader)
-        for far in ("synthgen.render.session", "synthgen.render.worker", "synthgen.pose_search", "synthgen.run"):
+        for far in ("synthgen.render.session", "synthgen.render.worker", "synthgen.poses.stills", "synthgen.job.run"):
             assert far not in below, f"{reader} reaches {far}"
-    assert "synthgen.mesh" not in reaches(graph, "synthgen.dataset.writer")
+    assert "synthgen.mesh.load" not in reaches(graph, "synthgen.dataset.writer")
     assert "synthgen.train.model" not in reaches(graph, "synthgen.train.data")  # transformers, for a constant
     # bpy in one place only
     for name, path in modules().items():

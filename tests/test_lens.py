@@ -11,21 +11,21 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgen.calibration import CameraCalibration, load_camera, opensfm_camera, pix4d_camera
-from synthgen.camera import Distortion, Intrinsics, rays_through
+from synthgen.camera.calibration import CameraCalibration, load_camera, opensfm_camera, pix4d_camera
+from synthgen.camera.model import Distortion, Intrinsics, rays_through
+from synthgen.camera.pose import Pose, camera_rotation
+from synthgen.camera.visibility import sees_only_mesh
 from synthgen.config import RenderConfig, make_config
 from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.verify import verify
 from synthgen.errors import SynthgenError
-from synthgen.mesh import load_mesh
-from synthgen.pose_search import PoseSearch
-from synthgen.poses import Pose, camera_rotation
-from synthgen.raycast import RayCaster
-from synthgen.records import Rejections
+from synthgen.job.run import render
+from synthgen.job.shards import scene_spec
+from synthgen.mesh.load import load_mesh
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.stills import PoseSearch
 from synthgen.render.session import BlenderSession, planar_depth
-from synthgen.render.shards import scene_spec
-from synthgen.run import render
-from synthgen.visibility import sees_only_mesh
+from synthgen.sensors.rig import Rejections
 from tests import conftest
 from tests.conftest import DEMO_MESH, DRONE_CAMERA, RIG_CAMERA, grid_terrain, run_cli, write_textured_obj
 

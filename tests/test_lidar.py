@@ -14,10 +14,10 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation, Slerp
 
-from synthgen import lidar
-from synthgen.camera import Distortion, Intrinsics
+from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.errors import SynthgenError
-from synthgen.raycast import RayCaster
+from synthgen.mesh.raycast import RayCaster
+from synthgen.sensors import lidar
 from tests.conftest import grid_terrain, wavy
 
 # 16 beams of an OS1-16 (gen 1) as its metadata lists them, top beam first; azimuth offsets in degrees.
@@ -311,7 +311,9 @@ def test_without_embree_the_scan_is_the_same(terrain, monkeypatch):
     """trimesh's pure-numpy caster (what RayCaster falls back to without Embree) gives the same points."""
     model = small_ouster(columns=64)
     embree = lidar.scan(model, RayCaster(*terrain), sideways(20.0), rng=None)
-    monkeypatch.setattr("synthgen.raycast._intersector", lambda tm: trimesh.ray.ray_triangle.RayMeshIntersector(tm))
+    monkeypatch.setattr(
+        "synthgen.mesh.raycast._intersector", lambda tm: trimesh.ray.ray_triangle.RayMeshIntersector(tm)
+    )
     exact = lidar.scan(model, RayCaster(*terrain), sideways(20.0), rng=None)
     np.testing.assert_array_equal(embree[:, 5:], exact[:, 5:])
     np.testing.assert_allclose(embree[:, :5], exact[:, :5], atol=1e-4)

@@ -13,7 +13,7 @@ import yaml
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import Sample, open_dataset
 from synthgen.dataset.verify import verify
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, run_cli
 
 W, H = 64, 48
@@ -161,8 +161,8 @@ def test_a_job_without_lidar_keeps_its_record():
 def test_preview_draws_the_scan_and_export_writes_it(noiseless, tmp_path):
     import cv2
 
-    from synthgen.export import export
-    from synthgen.preview import lidar_overlay
+    from synthgen.commands.export import export
+    from synthgen.commands.preview import lidar_overlay
 
     for s in open_dataset(noiseless).iter_samples():
         T = np.asarray(s.meta["lidar"]["T_cam_from_lidar"])
@@ -185,7 +185,7 @@ def test_preview_draws_the_scan_and_export_writes_it(noiseless, tmp_path):
 def test_a_twin_scans_from_its_shots(noiseless, tmp_path):
     """The stills exported as a flight (poses.csv) and rendered as its twin with the same LiDAR: each
     shot's scan is the still's (same pose, same beams), and the JSON and manifest say so."""
-    from synthgen.export import export
+    from synthgen.commands.export import export
 
     export(noiseless, tmp_path / "flight")
     model = open_dataset(noiseless).manifest["config"]["lidar"]
@@ -237,7 +237,7 @@ def test_noisy_scans_are_the_same_whatever_the_workers(tmp_path):
 def test_preview_shows_each_scan_from_above(noiseless, tmp_path):
     """The preview's bird's-eye panel plots every stored point at its world x/y, coloured by its world
     height: the heights are checked against trimesh's surface straight below each plotted x/y."""
-    from synthgen.preview import Overview, PoseRow, build, preview_dataset
+    from synthgen.commands.preview import Overview, PoseRow, build, preview_dataset
 
     shown = preview_dataset(noiseless, tmp_path / "p.png", n=3)
     assert {f"{k}.lidar" for k in shown["shown"]} <= set(shown["panels"])

@@ -11,7 +11,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.wds import synthgen_decoder
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH
 from tests.test_readers import format_1_dataset
 

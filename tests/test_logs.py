@@ -1,4 +1,4 @@
-"""Flight logs as trajectories (synthgen.logs): frames, the PX4 ULog and ROS bag readers, placement on the
+"""Flight logs as trajectories (synthgen.poses.logs): frames, the PX4 ULog and ROS bag readers, placement on the
 mesh, the IMU check. Every log is written in the test (tests/log_writers.py: a ULog writer from PX4's
 format page, rosbags' writers) from a flight known in closed form."""
 
@@ -14,8 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from synthgen.errors import SynthgenError
-from synthgen.logs import log_kind, read_flight
-from synthgen.logs.frames import (
+from synthgen.poses.logs import log_kind, read_flight
+from synthgen.poses.logs.frames import (
     R_body_from_cam_of_mount_rpy,
     R_enu_from_flu_of_ned_frd,
     R_ned_from_frd_of_enu_flu,
@@ -29,10 +29,10 @@ from synthgen.logs.frames import (
     px4_quaternion_of_rotation,
     rotation_of_px4_quaternion,
 )
-from synthgen.logs.imu_check import imu_check, imu_check_lines
-from synthgen.logs.place import Placement, check_over_mesh, place_flight
-from synthgen.logs.read import _read_cached
-from synthgen.logs.replay import camera_on_body
+from synthgen.poses.logs.imu_check import imu_check, imu_check_lines
+from synthgen.poses.logs.place import Placement, check_over_mesh, place_flight
+from synthgen.poses.logs.read import _read_cached
+from synthgen.poses.logs.replay import camera_on_body
 from tests.log_writers import REF, AnalyticFlight, quat_wxyz, rot_zyx, write_px4_log, write_ros_bag
 
 POSITION_M = 1e-3
@@ -438,7 +438,7 @@ def test_a_missing_reader_is_one_line(tmp_path, monkeypatch):
 def test_between_the_logs_times_the_spline_stays_within_its_error_bound(tmp_path):
     """At the midpoints of a 10 Hz ULog: positions within the cubic spline's bound (5/384) h^4 max|x''''|
     (per axis, away from the not-a-knot ends), attitudes within 0.01 deg."""
-    from synthgen.trajectory import Trajectory
+    from synthgen.camera.trajectory import Trajectory
 
     truth = AnalyticFlight(up=-1.0)
     h = 0.1
@@ -474,7 +474,7 @@ def test_ulog_samples_before_the_estimator_is_up_are_left_out(tmp_path):
 def test_an_explicit_mount_keeps_the_flight_the_gimbal_did_not_log(tmp_path):
     """A gimbal logged for only part of the flight cuts the replay to that part when it steers the
     camera; with --camera-mount it steers nothing, so the whole flight stays (through ``replay`` itself)."""
-    from synthgen.logs.replay import LogOptions, replay
+    from synthgen.poses.logs.replay import LogOptions, replay
 
     t = np.arange(40) / 10.0  # the vehicle: 0 to 3.9 s
     t_g = 1.0 + np.arange(11) / 10.0  # the gimbal: 1.0 to 2.0 s only

@@ -15,14 +15,14 @@ import numpy as np
 import OpenEXR
 import pytest
 
+from synthgen.commands.export import export
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.dataset.torchdata import SynthgenDataset
 from synthgen.dataset.verify import verify
 from synthgen.dataset.wds import synthgen_decoder
 from synthgen.dataset.writer import DatasetWriter
-from synthgen.export import export
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH
 
 W, H = 32, 24

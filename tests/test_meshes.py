@@ -21,9 +21,9 @@ import trimesh
 
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.mesh import load_mesh
-from synthgen.meshio.gltf import WORLD_FROM_GLTF
-from synthgen.run import render
+from synthgen.job.run import render
+from synthgen.mesh.gltf import WORLD_FROM_GLTF
+from synthgen.mesh.load import load_mesh
 from tests.conftest import grid_terrain, noise_texture, run_cli, wavy, write_glb, write_ply, write_textured_obj
 from tests.test_render import assert_depth_matches_reference, small
 
@@ -285,8 +285,8 @@ def test_sidecars_are_found(tmp_path):
 
 
 def test_proxy_is_cached_and_close_to_the_surface(tmp_path):
-    from synthgen.meshio.proxy import clean, proxy
-    from synthgen.raycast import RayCaster
+    from synthgen.mesh.proxy import clean, proxy
+    from synthgen.mesh.raycast import RayCaster
 
     v, f = grid_terrain(200.0, 101, wavy, hole=(20.0, 20.0, 5.0))
     mesh = load_mesh(write_textured_obj(tmp_path / "p.obj", v, f, noise_texture(16)))

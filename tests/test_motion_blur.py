@@ -1,4 +1,4 @@
-"""Motion blur (synthgen.motionblur, ``exposure_time_s`` in ``--camera-effects``): the render stays at the
+"""Motion blur (synthgen.camera.motionblur, ``exposure_time_s`` in ``--camera-effects``): the render stays at the
 exposure's middle instant and the host averages the linear image along each pixel's flow.
 
 Checked against independent computations: a box blur of a step edge is a linear ramp whose length is
@@ -17,11 +17,11 @@ import cv2
 import numpy as np
 import pytest
 
-from synthgen.camera import Distortion, Intrinsics
-from synthgen.camfx import CameraEffects, srgb_to_linear
+from synthgen.camera.camfx import CameraEffects, srgb_to_linear
+from synthgen.camera.model import Distortion, Intrinsics
+from synthgen.camera.motion import FrameMotion, constant_velocity
+from synthgen.camera.motionblur import MAX_TAPS, motion_blur, seen_at, taps_for
 from synthgen.config import RenderConfig
-from synthgen.motion import FrameMotion, constant_velocity
-from synthgen.motionblur import MAX_TAPS, motion_blur, seen_at, taps_for
 from tests.conftest import opencv_rays
 
 R_NADIR = np.diag([1.0, -1.0, -1.0])  # OpenCV camera looking straight down, x east (world x, y north, z up)
@@ -208,7 +208,7 @@ def test_same_seed_same_bytes():
     rgb = np.random.default_rng(2).integers(0, 256, (30, 40, 3), dtype=np.uint8)
     depth = np.full((30, 40), 6.0, np.float32)
     fx = CameraEffects(exposure_time_s=(0.005, 0.02), speed_mps=(2.0, 10.0), iso=200.0)
-    from synthgen.records import SimulatedCamera
+    from synthgen.sensors.rig import SimulatedCamera
 
     cam = SimulatedCamera(fx, 3)
     runs = [cam.image(5, rgb, intr, depth, cam.still_motion(5, nadir_pose(6.0))) for _ in range(2)]
@@ -273,12 +273,12 @@ def test_a_render_blurs_a_step_by_speed_times_exposure_and_keeps_its_depth(tmp_p
     depth member is byte for byte the one without effects, and that is a ray cast (trimesh) from the
     rendered pose, not from the exposure's start. The same seed gives the same bytes; no effects, the
     render's rgb bytes."""
+    from synthgen.camera.pose import Pose
     from synthgen.dataset.codec import decode_depth_exr
-    from synthgen.mesh import load_mesh
-    from synthgen.poses import Pose
-    from synthgen.records import Rejections, SimulatedCamera, encode_sample
+    from synthgen.job.shards import scene_spec
+    from synthgen.mesh.load import load_mesh
     from synthgen.render.session import BlenderSession
-    from synthgen.render.shards import scene_spec
+    from synthgen.sensors.rig import Rejections, SimulatedCamera, encode_sample
     from tests.conftest import reference_depth
 
     path = edge_plane(tmp_path)
@@ -336,7 +336,7 @@ def test_a_sequence_blurs_along_its_trajectory(tmp_path):
     every frame the ramp is 8 x 0.02 x 100 / 2 = 8 px within 5 %, centred where each frame's own pose
     sees the step (u = cx - 100 x / 2); frame 0 too, at the trajectory's first instant, half of whose
     exposure lies before it (the motion carries on past the trajectory's start)."""
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     path = edge_plane(tmp_path)
     tum = tmp_path / "line.txt"
@@ -397,13 +397,13 @@ def test_a_rolling_shutter_render_blurs_each_row_over_its_own_exposure(tmp_path)
     t_r / h (a skew of -0.5 px per row): the median ramp within 5 %, the fitted skew within 2 %."""
     import dataclasses
 
-    from synthgen.mesh import load_mesh
-    from synthgen.motion import row_times_s
-    from synthgen.poses import Pose
-    from synthgen.records import Rejections, SimulatedCamera, encode_sample
+    from synthgen.camera.motion import row_times_s
+    from synthgen.camera.pose import Pose
+    from synthgen.camera.rolling import RollingShutter
+    from synthgen.job.shards import scene_spec
+    from synthgen.mesh.load import load_mesh
     from synthgen.render.session import BlenderSession
-    from synthgen.render.shards import scene_spec
-    from synthgen.rolling import RollingShutter
+    from synthgen.sensors.rig import Rejections, SimulatedCamera, encode_sample
 
     path = edge_plane(tmp_path)
     intr = EDGE_INTR

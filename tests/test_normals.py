@@ -25,8 +25,8 @@ from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.verify import verify
 from synthgen.dataset.wds import synthgen_decoder
 from synthgen.errors import SynthgenError
+from synthgen.job.run import render
 from synthgen.render.session import camera_normals
-from synthgen.run import render
 from tests.conftest import (
     DEMO_MESH,
     DRONE_CAMERA,

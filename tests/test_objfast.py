@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgen.meshio.objfast import read_triangles
+from synthgen.mesh.objfast import read_triangles
 
 VERTS = "v 0 0 0\nv 1 0 0.5\nv 1 1 0\nv 0 1 1\nv 5 5 5\n"  # the last one is used by no face
 
@@ -82,7 +82,7 @@ def test_unusual_files_go_to_trimesh(tmp_path, body):
 
 def test_the_host_mesh_of_a_file_with_relative_indices(tmp_path):
     """What the pose checks and depth references cast against: the specification's triangles."""
-    from synthgen.mesh import load_mesh
+    from synthgen.mesh.load import load_mesh
 
     path = tmp_path / "r.obj"
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\nv 1 1 0\nf -3 -2 -1\n")

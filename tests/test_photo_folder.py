@@ -17,10 +17,10 @@ import pytest
 import trimesh
 
 from synthgen.errors import SynthgenError
-from synthgen.mesh import load_mesh
-from synthgen.raycast import RayCaster
-from synthgen.sfm import Placement, read_poses
-from synthgen.sfm.photos import R_enu_from_cam_dji_gimbal, dji_tags, read_tags, xmp_packet
+from synthgen.mesh.load import load_mesh
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.sfm import Placement, read_poses
+from synthgen.poses.sfm.photos import R_enu_from_cam_dji_gimbal, dji_tags, read_tags, xmp_packet
 from tests.conftest import grid_terrain, noise_texture, reference_depth, run_cli, wavy, write_textured_obj
 from tests.dji_photos import convergence_deg, utm, write_dji_jpeg
 
@@ -333,7 +333,7 @@ def test_placement_settings_are_checked_and_recorded_only_when_given(tmp_path):
 
 
 def test_focal_length_from_the_focal_plane_resolution_and_a_broken_xmp_packet():
-    from synthgen.sfm.photos import PhotoTags, focal_px
+    from synthgen.poses.sfm.photos import PhotoTags, focal_px
 
     # 8.8 mm at 1 px per 2.41 um (FocalPlaneXResolution 4150.6 px/cm = 415.06 px/mm): fx = 3652.5 px
     tags = PhotoTags(Path("a.jpg"), 5472, 3648, 1.0, 2.0, 3.0, 8.8, None, 415.06, {})

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from synthgen.camera import R_WORLD_FROM_NADIR_CAM, rot_x, rot_y, rot_z
+from synthgen.camera.model import R_WORLD_FROM_NADIR_CAM, rot_x, rot_y, rot_z
 from synthgen.config import RenderConfig
-from synthgen.mesh import load_mesh
-from synthgen.poses import draw_candidate
-from synthgen.raycast import RayCaster
+from synthgen.mesh.load import load_mesh
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.stills import draw_candidate
 from tests.conftest import grid_terrain, noise_texture, write_textured_obj
 
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from matplotlib import colormaps
 
+from synthgen.commands.preview import DPI, ROW_IN, TOP_IN, WIDTH_IN, dry_run, preview_dataset, register, sample_poses
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.preview import DPI, ROW_IN, TOP_IN, WIDTH_IN, dry_run, preview_dataset, register, sample_poses
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, REPO
 
 W, H, N = 64, 48, 10
@@ -121,7 +121,7 @@ def test_dry_run_gives_the_poses_of_a_real_render(dataset, tmp_path):
 
 
 def test_preview_needs_no_torch():
-    code = "import sys, synthgen.preview; sys.exit('torch' in sys.modules)"
+    code = "import sys, synthgen.commands.preview; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
 
 

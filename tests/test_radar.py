@@ -1,4 +1,4 @@
-"""The radar model (synthgen.radar) against scenes built here: depth maps of planes by ray-plane
+"""The radar model (synthgen.sensors.radar) against scenes built here: depth maps of planes by ray-plane
 intersection through K^-1, in the radar frame of the rig's extrinsics, and the radar equation by hand."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from synthgen.camera import Distortion
+from synthgen.camera.model import Distortion
 from synthgen.errors import SynthgenError
-from synthgen.radar import (
+from synthgen.sensors.radar import (
     PRESETS,
     T_CAM_FROM_RADAR,
     RadarModel,
@@ -285,7 +285,7 @@ def test_presets_yaml_and_errors(tmp_path):
 
 def test_the_module_needs_only_numpy_and_the_camera_model():
     """No Blender, torch, OpenCV or PyYAML at import (yamlfile imports PyYAML only when a file is read)."""
-    tree = ast.parse((Path(__file__).resolve().parents[1] / "synthgen" / "radar.py").read_text())
+    tree = ast.parse((Path(__file__).resolve().parents[1] / "synthgen" / "sensors" / "radar.py").read_text())
     modules = set()
     for node in tree.body:  # module level only
         if isinstance(node, ast.Import):
@@ -299,8 +299,9 @@ def test_the_module_needs_only_numpy_and_the_camera_model():
         "pathlib",
         "typing",
         "numpy",
-        "synthgen.camera",
+        "synthgen.camera.model",
         "synthgen.errors",
+        "synthgen.sensors.mount",  # numpy and the rigidity check
         "synthgen.yamlfile",
     }
     yamlfile = ast.parse((Path(__file__).resolve().parents[1] / "synthgen" / "yamlfile.py").read_text())

@@ -1,4 +1,4 @@
-"""synthgen.radar.accumulate: returns of earlier frames carried into the current radar frame, against
+"""synthgen.sensors.radar.accumulate: returns of earlier frames carried into the current radar frame, against
 a computation written here (world points on a known plane, seen from two poses)."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from synthgen.camera import Distortion
+from synthgen.camera.model import Distortion
 from synthgen.dataset.reader import open_dataset
-from synthgen.radar import T_CAM_FROM_RADAR, T_radar_cur_from_radar_i, accumulate, camera_of
+from synthgen.sensors.radar import T_CAM_FROM_RADAR, T_radar_cur_from_radar_i, accumulate, camera_of
 from tests.conftest import DEMO_MESH
 
 

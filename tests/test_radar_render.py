@@ -158,7 +158,7 @@ def test_bad_radar_settings_are_one_line(tmp_path, args, message):
 
 @pytest.mark.slow
 def test_preview_draws_the_stored_returns(with_radar, tmp_path):
-    from synthgen.preview import RADAR_RGB, radar_overlay
+    from synthgen.commands.preview import RADAR_RGB, radar_overlay
 
     shown = 0
     for s in open_dataset(with_radar).iter_samples():

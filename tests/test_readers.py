@@ -24,7 +24,7 @@ from synthgen.dataset.reader import iter_shard_members, open_dataset
 from synthgen.dataset.verify import verify
 from synthgen.errors import SynthgenError
 from synthgen.files import file_sha256
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH
 
 WIDTH, HEIGHT = 64, 48

@@ -15,12 +15,21 @@ from PIL import Image
 from skimage.color import deltaE_ciede2000, rgb2gray, rgb2lab
 from skimage.metrics import structural_similarity
 
-from synthgen.camera import Intrinsics
-from synthgen.camfx import CameraEffects, vignetting_polynomial
+from synthgen.camera.camfx import CameraEffects, vignetting_polynomial
+from synthgen.camera.model import Intrinsics
 from synthgen.cli import main
+from synthgen.commands.realism import (
+    Shot,
+    evaluate,
+    fit_camera,
+    narrowing,
+    read_shots,
+    register_shot,
+    shot_figures,
+    split,
+)
 from synthgen.dataset.codec import encode_depth_exr, encode_json, encode_png
 from synthgen.errors import SynthgenError
-from synthgen.realism import Shot, evaluate, fit_camera, narrowing, read_shots, register_shot, shot_figures, split
 
 W, H = 160, 120
 DEMO_TEXTURE = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.jpg"
@@ -99,7 +108,7 @@ def test_noise_fitted_on_jpeg_photos_is_corrected_by_simulation(texture):
     noise); the simulated correction brings both within 20 % (measured here: 1-12 %; uncorrected, a was 1.9-4.7x)."""
     import cv2
 
-    import synthgen.realism as realism
+    import synthgen.commands.realism as realism
 
     rng = np.random.default_rng(0)
     shots = []
@@ -130,7 +139,7 @@ def test_the_noise_fits_variance_model_is_the_cameras_on_flat_images():
     """The variance ``fit-camera`` models for a flat patch (the response's moments over the noise, 8-bit
     rounding before the blur, the blur's share of it, and the blur's own 8-bit rounding) against the
     camera's measured variance of flat images, within 2 %, from the shadows to the highlights."""
-    from synthgen.realism import _kernel_energy, _moments
+    from synthgen.commands.realism import _kernel_energy, _moments
 
     a, read, gamma, sigma = 1e-3, 0.01, 2.0, 1.0
     fx = CameraEffects(noise_gain=a, read_noise=read, response="gamma", gamma=gamma, blur_sigma_px=sigma)
@@ -215,7 +224,7 @@ def test_fit_camera_command_reads_the_jpeg_quality_and_writes_an_effects_file(tm
     assert main(["fit-camera", str(twin), "--out", str(tmp_path / "camera.yaml")]) == 0
     out = capsys.readouterr().out
     assert "held out" in out and "+ jpeg" in out
-    from synthgen.camfx import load_effects
+    from synthgen.camera.camfx import load_effects
 
     fitted = load_effects(str(tmp_path / "camera.yaml"))
     assert fitted.jpeg_quality == 87
@@ -250,7 +259,7 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
 
     from synthgen.config import RenderConfig
     from synthgen.dataset.reader import open_dataset
-    from synthgen.run import render
+    from synthgen.job.run import render
     from tests.conftest import DEMO_MESH
 
     w, h = 96, 72
@@ -270,7 +279,7 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
         RenderConfig(out=str(twin), n=0, poses=str(tmp_path / "twin.csv"), images=str(images), **common), progress=False
     )
     assert main(["fit-camera", str(twin), "--out", str(tmp_path / "camera.yaml")]) == 0
-    from synthgen.camfx import load_effects
+    from synthgen.camera.camfx import load_effects
 
     fitted = load_effects(str(tmp_path / "camera.yaml"))
     assert fitted.exposure_ev == pytest.approx(0.3, abs=0.05)
@@ -424,7 +433,7 @@ def test_fit_camera_command_says_what_it_warped_and_why_blur_is_0(tmp_path, caps
     assert flows and all(abs(float(f) - np.hypot(2.3, 1.7)) < 0.3 for f in flows.groups())
     assert "photometry fitted on local means" in out
     assert "note: the renders are blurrier than the photos (sharpness 0." in out
-    from synthgen.camfx import load_effects
+    from synthgen.camera.camfx import load_effects
 
     assert load_effects(str(tmp_path / "camera.yaml")).blur_sigma_px is None
 
@@ -432,7 +441,7 @@ def test_fit_camera_command_says_what_it_warped_and_why_blur_is_0(tmp_path, caps
 def test_a_render_with_no_near_flat_pixel_still_fits_its_noise():
     """A render textured at every pixel (a +-4 code checkerboard over it: no 5 x 5 window within 6 codes)
     fits its noise where it is smoothest (within 12 codes) instead of refusing."""
-    import synthgen.realism as realism
+    import synthgen.commands.realism as realism
 
     shots = []
     board = np.where((np.add.outer(np.arange(H), np.arange(W)) % 2) == 0, 4, -4)[..., None]

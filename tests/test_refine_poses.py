@@ -101,7 +101,7 @@ def test_refinement_is_the_same_on_two_workers_and_a_bound_keeps_the_sfm_pose(tm
     settings = json.loads((tmp_path / "one" / ".synthgen" / "settings.json").read_text())["settings"]
     assert settings["refine_poses"] is True and settings["refine_max"] == [1.0, 2.0]
 
-    from synthgen.preview import alignment_title
+    from synthgen.commands.preview import alignment_title
 
     metas = [s.meta for s in open_dataset(tmp_path / "one").iter_samples()]
     before = np.median([np.hypot(*m["refinement"]["before"]["subpixel_shift_px"]) for m in metas])

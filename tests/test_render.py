@@ -11,7 +11,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, grid_terrain, noise_texture, reference_depth, wavy, write_textured_obj
 
 W, H = 64, 48
@@ -204,11 +204,11 @@ def test_scene_template_and_code_built_scene_render_alike(wavy_mesh, tmp_path, s
     """blend_scenes/synthgen_template.blend is the scene the worker builds when it cannot read it."""
     import dataclasses
 
-    from synthgen.mesh import load_mesh
-    from synthgen.pose_search import PoseSearch
-    from synthgen.records import Rejections
+    from synthgen.job.shards import scene_spec
+    from synthgen.mesh.load import load_mesh
+    from synthgen.poses.stills import PoseSearch
     from synthgen.render.session import TEMPLATE, BlenderSession
-    from synthgen.render.shards import scene_spec
+    from synthgen.sensors.rig import Rejections
 
     assert TEMPLATE.is_file()
     config = small(wavy_mesh, tmp_path, shading=shading, samples=2, altitude=(10.0, 30.0)).resolved()
@@ -231,8 +231,8 @@ def test_scene_template_and_code_built_scene_render_alike(wavy_mesh, tmp_path, s
 @pytest.mark.slow
 def test_pose_checks_on_a_proxy_keep_the_depth_exact(wavy_mesh, tmp_path, monkeypatch):
     """Huge meshes are pose-checked on a decimated proxy; the rendered depth is still the full mesh's."""
-    import synthgen.meshio.proxy as proxy_module
-    import synthgen.pose_search as pose_search_module
+    import synthgen.mesh.proxy as proxy_module
+    import synthgen.poses.stills as pose_search_module
 
     monkeypatch.setenv("SYNTHGEN_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(pose_search_module, "PROXY_ABOVE_FACES", 1000)  # the wavy test mesh has 3200 triangles
@@ -261,10 +261,10 @@ def test_dry_run_and_render_search_the_same_bounds_on_a_proxy(wavy_mesh, tmp_pat
     for the proxy here to make a difference visible."""
     import dataclasses
 
-    import synthgen.pose_search as pose_search_module
-    from synthgen.mesh import load_mesh
-    from synthgen.pose_search import PoseSearch
-    from synthgen.preview import sample_poses
+    import synthgen.poses.stills as pose_search_module
+    from synthgen.commands.preview import sample_poses
+    from synthgen.mesh.load import load_mesh
+    from synthgen.poses.stills import PoseSearch
 
     def cropped(mesh):
         faces = mesh.faces[(mesh.vertices[mesh.faces][:, :, 0] < 60.0).all(axis=1)]

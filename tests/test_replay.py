@@ -13,10 +13,10 @@ import pytest
 
 from synthgen.config import RenderConfig, intrinsics_of
 from synthgen.errors import SynthgenError
-from synthgen.logs.replay import LogOptions
-from synthgen.mesh import load_mesh
-from synthgen.planners import PoseFile, mesh_only, plan_file
-from synthgen.raycast import RayCaster
+from synthgen.mesh.load import load_mesh
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.logs.replay import LogOptions
+from synthgen.poses.planners import PoseFile, mesh_only, plan_file
 from tests.conftest import DEMO_MESH, cli_in_process, reference_depth, run_cli
 from tests.log_writers import (
     AnalyticFlight,
@@ -201,7 +201,7 @@ def test_the_render_record_keeps_log_flags_only_when_given(tmp_path):
 
 def test_a_log_starting_off_the_imu_grid_plans_its_imu(demo, tmp_path):
     """The first frame's IMU window holds only samples inside the trajectory (none before its first pose)."""
-    from synthgen.sequence import SequenceSource
+    from synthgen.poses.sequence import SequenceSource
 
     mesh, _ = demo
     log = write_px4_log(tmp_path / "f.ulg", 0.0123 + np.arange(0, 10, 0.02))
@@ -296,7 +296,7 @@ def test_render_settings_place_a_log_through_the_crs(tmp_path):
     """--crs and --crs-offset reach the planner; --anchor wins over them."""
     import pyproj
 
-    from synthgen.sequence import SequenceSource
+    from synthgen.poses.sequence import SequenceSource
     from tests.conftest import grid_terrain, noise_texture, write_textured_obj
     from tests.log_writers import REF
 
@@ -331,9 +331,9 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
     the ground segment before take-off; the one frame inside the 98 deg swing (4.0 s) sees past the mesh, as
     an independent trimesh cast from the pose computed by hand says, and is kept and counted."""
     from synthgen.config import checked
-    from synthgen.planners import AIRBORNE
-    from synthgen.pose_source import configured
-    from synthgen.sequence import SequenceSource
+    from synthgen.poses.planners import AIRBORNE
+    from synthgen.poses.sequence import SequenceSource
+    from synthgen.poses.source import configured
 
     mesh, caster = demo
     log = write_takeoff_log(tmp_path / "f.ulg")
@@ -371,8 +371,8 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
 
 def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(demo, tmp_path):
     from synthgen.config import checked
-    from synthgen.pose_source import configured
-    from synthgen.sequence import SequenceSource
+    from synthgen.poses.sequence import SequenceSource
+    from synthgen.poses.source import configured
 
     mesh, _ = demo
 
@@ -410,13 +410,13 @@ def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(d
 
 
 def test_a_log_that_took_off_twice_replays_its_longest_flight(demo, tmp_path):
-    from synthgen.logs.read import read_flight
-    from synthgen.planners import AIRBORNE, replay_span
+    from synthgen.poses.logs.read import read_flight
+    from synthgen.poses.planners import AIRBORNE, replay_span
 
     landed_s = np.array([0.0, 0.5, 1.2, 1.6, 4.5, 5.0])
     landed = np.array([True, False, True, False, True, False])  # airborne 0.5-1.2, 1.6-4.5, 5.0-(6.0: the end)
     log = write_px4_log(tmp_path / "f.ulg", np.arange(0, 6.0001, 0.02), land_detected=(landed_s, landed))
-    from synthgen.logs.flight import airborne_spans
+    from synthgen.poses.logs.flight import airborne_spans
 
     assert airborne_spans(read_flight(log)) == [(0.5, 1.2), (1.6, 4.5), (5.0, 6.0)]
     span = replay_span(str(log), LogOptions())

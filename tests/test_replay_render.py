@@ -14,7 +14,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.verify import verify
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, reference_depth, run_cli
 from tests.log_writers import (
     ATTITUDE,

@@ -1,7 +1,7 @@
 """A rolling shutter: each row from the camera's pose at that row's time, against independent ray casts.
 
 Row r of an H-row frame is exposed at t_r = (r - (H - 1) / 2) * readout / H from the sample's pose (written
-out here, not taken from synthgen.motion); the poses at those times are computed here too, and trimesh's
+out here, not taken from synthgen.camera.motion); the poses at those times are computed here too, and trimesh's
 pure-numpy caster (not Embree, not synthgen's RayCaster) casts each row's rays from its own pose.
 """
 
@@ -18,16 +18,16 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from synthgen.camera import R_WORLD_FROM_NADIR_CAM, Intrinsics, camera_shader, rays_through, rot_z
-from synthgen.camfx import PRESETS, CameraEffects
+from synthgen.camera.camfx import PRESETS, CameraEffects
+from synthgen.camera.model import R_WORLD_FROM_NADIR_CAM, Intrinsics, camera_shader, rays_through, rot_z
+from synthgen.camera.motion import constant_velocity, row_times_s
+from synthgen.camera.pose import Pose
 from synthgen.config import RenderConfig
 from synthgen.errors import SynthgenError
-from synthgen.mesh import load_mesh
-from synthgen.motion import constant_velocity, row_times_s
-from synthgen.poses import Pose
+from synthgen.job.run import render
+from synthgen.job.shards import scene_spec
+from synthgen.mesh.load import load_mesh
 from synthgen.render.session import BlenderSession, planar_depth_in_rows
-from synthgen.render.shards import scene_spec
-from synthgen.run import render
 from tests.conftest import DEMO_MESH, DRONE_CAMERA, RIG_CAMERA, grid_terrain, write_textured_obj
 
 W, H = 80, 60
@@ -199,8 +199,8 @@ def test_recorded_convention_and_presets():
 def test_each_candidate_of_the_pose_search_gets_its_own_rows(terrain, tmp_path):
     """Two candidates of one sample: each one's rows are its own pose moving at the sample's drawn velocity
     (T_ref_from_row = T_ref^-1 T_row, written here); no speed, or no readout: no rows (a global shutter)."""
-    from synthgen.pose_search import PoseSearch
-    from synthgen.records import Rejections
+    from synthgen.poses.stills import PoseSearch
+    from synthgen.sensors.rig import Rejections
 
     def search(text: str) -> PoseSearch:
         effects = tmp_path / f"{abs(hash(text))}.yaml"
@@ -359,7 +359,7 @@ def test_sequence_rows_along_the_trajectory(tmp_path):
     past the trajectory's ends (half of each frame's rows here: the frames are its ends), the end's pose
     moved on at the end's velocity and angular velocity, computed here."""
 
-    from synthgen.sequence import SequenceSource
+    from synthgen.poses.sequence import SequenceSource
 
     effects = tmp_path / "rs.yaml"
     effects.write_text("readout_time_s: 0.03\n")

@@ -16,7 +16,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.lock import OutputLock
 from synthgen.dataset.reader import open_dataset
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, REPO, run_cli
 
 pytestmark = pytest.mark.slow  # multi-worker, SLURM-array, Ray and standalone-Blender render jobs

@@ -18,7 +18,7 @@ import pytest
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.verify import verify
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import (
     DEMO_MESH,
     DRONE_CAMERA,
@@ -227,8 +227,8 @@ def test_flow_beside_the_next_frame_writes_the_serial_bytes(flights, tmp_path, m
     of the same job with flow and frame one after the other on the writer thread, every member; and each
     flow EXR is what the plain encoder, on this thread alone, makes of its pixels (96 x 72: four and a
     half blocks of 16 scanlines)."""
-    from synthgen import sequence
     from synthgen.dataset.codec import decode_flow_exr, encode_flow_exr
+    from synthgen.poses import sequence
 
     monkeypatch.setattr(sequence, "FLOW_BESIDE", False)
     out = tmp_path / "serial"

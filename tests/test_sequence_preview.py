@@ -10,14 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
+from synthgen.commands.preview import dry_run, figure_max_flow, preview_dataset, preview_video
 from synthgen.config import RenderConfig
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.flow import VALID, flow_to_color
-from synthgen.mesh import load_mesh
-from synthgen.preview import dry_run, figure_max_flow, preview_dataset, preview_video
-from synthgen.run import render
-from synthgen.sequence import SequenceSource
+from synthgen.job.run import render
+from synthgen.mesh.load import load_mesh
+from synthgen.poses.sequence import SequenceSource
+from synthgen.sensors.flow import VALID, flow_to_color
 from tests.conftest import DEMO_MESH, cli_in_process, run_cli
 
 W, H, S, K = 64, 48, 2, 4

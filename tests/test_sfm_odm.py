@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from synthgen.errors import SynthgenError
-from synthgen.raycast import RayCaster
-from synthgen.sfm import read_poses
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.sfm import read_poses
 from tests.conftest import grid_terrain, wavy
 from tests.sfm_writers import assert_same_pose, random_poses
 from tests.test_sfm_readers import OPENSFM_CAMERAS, write_opensfm

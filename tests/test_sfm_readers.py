@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 
-from synthgen.camera import Distortion
+from synthgen.camera.model import Distortion
+from synthgen.commands.export import POSE_COLUMNS, pose_row
 from synthgen.errors import SynthgenError
-from synthgen.export import POSE_COLUMNS, pose_row
-from synthgen.sfm import read_poses
+from synthgen.poses.sfm import read_poses
 from tests.sfm_writers import (
     assert_same_pose,
     cam_from_world,

@@ -52,7 +52,7 @@ from conftest import DEMO, TINY
 
 def test_render_in_process(tmp_path):
     from synthgen.config import RenderConfig
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     render(RenderConfig(mesh=DEMO, n=1, out=str(tmp_path / "ds"), width=32, height=24, device="cpu"), progress=False)
 

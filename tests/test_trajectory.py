@@ -12,26 +12,9 @@ import trimesh
 from scipy.interpolate import BPoly
 from scipy.spatial.transform import Rotation, RotationSpline
 
-from synthgen.camera import rays_through
-from synthgen.config import RenderConfig, intrinsics_of
-from synthgen.errors import SynthgenError
-from synthgen.planners import (
-    OrbitFlight,
-    PoseFile,
-    RandomFlight,
-    SurveyFlight,
-    envelope_faults,
-    mesh_only,
-    plan_file,
-    plan_orbit,
-    plan_random,
-    plan_survey,
-    read_timed_poses,
-    survey_footprint,
-)
-from synthgen.poses import camera_rotation
-from synthgen.raycast import RayCaster
-from synthgen.trajectory import (
+from synthgen.camera.model import rays_through
+from synthgen.camera.pose import camera_rotation
+from synthgen.camera.trajectory import (
     CirclePath,
     GimbalAttitude,
     MotionLimits,
@@ -48,6 +31,23 @@ from synthgen.trajectory import (
     vector_world_from_cam,
     world_from_local,
     yaw_rate_dps,
+)
+from synthgen.config import RenderConfig, intrinsics_of
+from synthgen.errors import SynthgenError
+from synthgen.mesh.raycast import RayCaster
+from synthgen.poses.planners import (
+    OrbitFlight,
+    PoseFile,
+    RandomFlight,
+    SurveyFlight,
+    envelope_faults,
+    mesh_only,
+    plan_file,
+    plan_orbit,
+    plan_random,
+    plan_survey,
+    read_timed_poses,
+    survey_footprint,
 )
 from tests.conftest import grid_terrain, wavy
 

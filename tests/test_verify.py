@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from synthgen.camera.pose import camera_rotation
 from synthgen.config import RenderConfig
 from synthgen.dataset.codec import decode_depth_exr, decode_png, encode_depth_exr, encode_json, encode_png
 from synthgen.dataset.verify import verify
-from synthgen.poses import camera_rotation
-from synthgen.run import render
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, run_cli
 
 pytestmark = pytest.mark.slow  # a module fixture renders the dataset every test checks

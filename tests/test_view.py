@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from synthgen import open_dataset
+from synthgen.commands.view import MISSING
 from synthgen.config import RenderConfig
-from synthgen.run import render
-from synthgen.view import MISSING
+from synthgen.job.run import render
 from tests.conftest import DEMO_MESH, REPO, run_cli
 
 rr = pytest.importorskip("rerun")
@@ -169,7 +169,7 @@ def test_view_sequence_on_the_timeline(tmp_path):
 
 
 def test_eye_starts_behind_the_first_camera_and_above():
-    from synthgen.view import EYE_DISTANCE, EYE_ELEVATION_DEG, eye_position_world
+    from synthgen.commands.view import EYE_DISTANCE, EYE_ELEVATION_DEG, eye_position_world
 
     # A camera at (10, 0, 50) looking north-east and 30 deg down: OpenCV z forward, y down, x right.
     down = np.radians(30.0)

@@ -14,6 +14,7 @@ recorded settings (``.synthgen/settings.json``, which decides whether an old dat
 from __future__ import annotations
 
 import hashlib
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -35,17 +36,21 @@ JOBS: dict[str, list[str]] = {
 
 
 def render(out: Path) -> None:
-    """The jobs, run in ``out`` with paths relative to it: the twin's record names its poses file as given,
-    so two versions' folders compare byte for byte."""
+    """The jobs, run in ``out`` with paths relative to it (the mesh copied into ``out/mesh``): the manifests
+    name the mesh and the twin's poses file as given, so two checkouts' folders compare byte for byte."""
     out.mkdir(parents=True, exist_ok=True)
+    (out / "mesh").mkdir(exist_ok=True)
+    for f in DEMO.parent.glob(DEMO.stem + ".*"):
+        shutil.copyfile(f, out / "mesh" / f.name)
+    mesh = f"mesh/{DEMO.name}"
 
     def synthgen(*args: str) -> None:
         subprocess.run([sys.executable, "-m", "synthgen", *args, "--quiet"], check=True, cwd=out)
 
     for name, args in JOBS.items():
-        synthgen("render", "--mesh", str(DEMO), *args, "--out", name)
+        synthgen("render", "--mesh", mesh, *args, "--out", name)
     synthgen("export", "demo", "--format", "folder", "--out", "demo_export")
-    synthgen("render", "--mesh", str(DEMO), "--poses", "demo_export/poses.csv", "--out", "twin")
+    synthgen("render", "--mesh", mesh, "--poses", "demo_export/poses.csv", "--out", "twin")
     lines = []
     for name in [*JOBS, "twin"]:
         d = out / name

@@ -3,7 +3,7 @@ manifest and the docs say of it, and how the trainer's augmentations move it.
 
 One ``Channel`` (also named ``Member``) per file of a sample. The writer packs, the readers (synthgen's own,
 webdataset's decoder, the torch datasets), ``verify``, ``export``, the encoders of a frame
-(``synthgen.records``, ``synthgen.sequence``), the manifest's notes (``channel_notes``), the trainer's flip,
+(``synthgen.sensors.rig``, ``synthgen.poses.sequence``), the manifest's notes (``channel_notes``), the trainer's flip,
 resize and crop (``synthgen.train.data``) and the docs' table of channels (``channel_table``, checked by
 tests/test_channels.py) all work from this table, so a new channel is known everywhere by adding one row.
 Members are packed in this order; the JSON comes last, so a staged sample counts only once whole.

@@ -10,12 +10,12 @@ from typing import Any
 
 import numpy as np
 
-from synthgen.camera import Distortion, Intrinsics
+from synthgen.camera.model import Distortion, Intrinsics
+from synthgen.camera.pose import camera_rotation
 from synthgen.dataset.members import BY_SUFFIX, MEMBERS
 from synthgen.dataset.reader import decode_sample, iter_shard_members, read_manifest
 from synthgen.errors import SynthgenError
 from synthgen.files import file_sha256
-from synthgen.poses import camera_rotation
 
 TOL = 1e-9
 PINHOLE = {"model": "none", "coeffs": []}  # what samples and manifests written before lens models were meant

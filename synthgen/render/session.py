@@ -10,11 +10,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from synthgen.camera import Intrinsics, blender_camera, blender_matrix_world, camera_shader, y_stretch
+from synthgen.camera.model import Intrinsics, blender_camera, blender_matrix_world, camera_shader, y_stretch
+from synthgen.camera.visibility import BACKGROUND_DEPTH
 from synthgen.dataset.codec import linear_to_srgb8, read_exr_channels
 from synthgen.errors import SynthgenError
 from synthgen.render.process import WorkerProcess
-from synthgen.visibility import BACKGROUND_DEPTH
 
 RAY_CACHE = 4  # cameras whose pixel rays a session keeps (more than the frames in flight)
 NORMAL_AOV = "synthgen_true_normal"  # the colour AOV the worker writes geometric normals to (world space)
@@ -190,7 +190,7 @@ class BlenderSession(WorkerProcess):
         """Queue a frame; a pose with intrinsics of its own (a flight's shot) gets its camera first.
 
         ``row_poses`` (H, 4, 4) ``T_ref_from_row``: a rolling shutter, each row cast from its own pose
-        (``synthgen.rolling``): the frame gets a camera shader of its own (Cycles compiles each)."""
+        (``synthgen.camera.rolling``): the frame gets a camera shader of its own (Cycles compiles each)."""
         path = self.scratch / f"frame-{pose.index:09d}-{pose.attempt}.exr"
         intr = pose.intrinsics or self.spec.intrinsics
         if (intr.width, intr.height) != (self.spec.intrinsics.width, self.spec.intrinsics.height):

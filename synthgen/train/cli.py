@@ -8,7 +8,7 @@ import math
 from typing import TYPE_CHECKING
 
 from synthgen.errors import SynthgenError
-from synthgen.radar import DEFAULT_PRESET, PRESETS, load_model
+from synthgen.sensors.radar import DEFAULT_PRESET, PRESETS, load_model
 from synthgen.train.metrics import METRICS
 from synthgen.train.radar import RADAR_SOURCES
 
@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--radar-source",
         choices=RADAR_SOURCES,
         default="corners",
-        help="radar where a sample has none: corners (the paper's), simulated (synthgen.radar at "
+        help="radar where a sample has none: corners (the paper's), simulated (synthgen.sensors.radar at "
         "every step), stored (the dataset's radar.npy returns)",
     )
     t.add_argument(

@@ -6,11 +6,11 @@ multiples of 14, 518 crop), with synthetic radar drawn afresh each time a traini
 
 Where a sample has no real radar, ``SampleConfig.radar_source`` says what stands in: ``corners`` (the
 paper's: Shi-Tomasi corners painted with the true depth, drawn on the network-size image), ``simulated``
-(a fresh ``synthgen.radar.simulate`` frame from the sample's depth and normals) or ``stored`` (the
+(a fresh ``synthgen.sensors.radar.simulate`` frame from the sample's depth and normals) or ``stored`` (the
 returns a dataset holds). Simulated and stored returns are projected and painted at the image's own
 resolution exactly as real radar is, and then flipped, resized and cropped with it. With
 ``SampleConfig.radar_frames`` N > 1, stored returns are those of the last N frames of the sample's
-sequence (``ShardSource.predecessors``), carried into its radar frame (``synthgen.radar.accumulate``).
+sequence (``ShardSource.predecessors``), carried into its radar frame (``synthgen.sensors.radar.accumulate``).
 """
 
 from __future__ import annotations
@@ -26,13 +26,21 @@ import cv2
 import numpy as np
 import torch
 
-from synthgen.camera import Distortion, Intrinsics
+from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.dataset.codec import eight_bit
 from synthgen.dataset.members import BY_SUFFIX, CHANNELS, Channel
 from synthgen.dataset.torchdata import SynthgenDataset
 from synthgen.errors import SynthgenError
-from synthgen.lidar import T_CAM_FROM_LIDAR, sparse_depth
-from synthgen.radar import DEFAULT_PRESET, PRESETS, T_CAM_FROM_RADAR, RadarModel, accumulate, camera_of, simulate
+from synthgen.sensors.lidar import T_CAM_FROM_LIDAR, sparse_depth
+from synthgen.sensors.radar import (
+    DEFAULT_PRESET,
+    PRESETS,
+    T_CAM_FROM_RADAR,
+    RadarModel,
+    accumulate,
+    camera_of,
+    simulate,
+)
 from synthgen.train.patch import PATCH
 from synthgen.train.radar import RADAR_SOURCES, project_radar, synthetic_radar
 
@@ -297,7 +305,7 @@ GROUND_TRUTHS = ("dense", "lidar")
 
 
 def lidar_ground_truth(raw: RawSample) -> np.ndarray:
-    """The sample's stored LiDAR points projected into its image (``synthgen.lidar.sparse_depth``, the lens
+    """The sample's stored LiDAR points projected into its image (``synthgen.sensors.lidar.sparse_depth``, the lens
     included): sparse planar depth, 0 where no point lands, as the paper's validation sets hold."""
     if raw.lidar is None or raw.camera is None:
         raise SynthgenError(
@@ -398,7 +406,7 @@ def earlier_frames(source: Source, index: int, cfg: SampleConfig) -> list[int]:
 
 def with_earlier_returns(raw: RawSample, source: Source, index: int, cfg: SampleConfig) -> RawSample:
     """The sample with the stored returns of its sequence's earlier frames (``earlier_frames``) moved into
-    its own radar frame through the poses and the rig's extrinsics (``synthgen.radar.accumulate``)."""
+    its own radar frame through the poses and the rig's extrinsics (``synthgen.sensors.radar.accumulate``)."""
     earlier = earlier_frames(source, index, cfg)
     if not earlier or raw.radar is not None or raw.returns is None:
         return raw

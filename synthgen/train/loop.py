@@ -17,7 +17,7 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from synthgen.errors import SynthgenError
-from synthgen.radar import DEFAULT_PRESET, load_model
+from synthgen.sensors.radar import DEFAULT_PRESET, load_model
 from synthgen.train import distributed
 from synthgen.train.checkpoint import load_checkpoint_weights, save_checkpoint
 from synthgen.train.data import (

@@ -11,8 +11,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from synthgen.camera import NO_DISTORTION, Distortion
-from synthgen.radar import camera_of
+from synthgen.camera.model import NO_DISTORTION, Distortion
+from synthgen.sensors.radar import camera_of
 
 NUM_CORNERS = 50
 MAX_POINTS = 5
@@ -94,7 +94,7 @@ def project_radar(
     distortion: Distortion = NO_DISTORTION,
 ) -> np.ndarray:
     """Radar returns: the last ``num_frames`` frames of (x, y, z, SNR dB[, ...]) rows in the radar frame,
-    SNR >= cut-off, p = K [R|t] P through the camera's lens model (``synthgen.camera``).
+    SNR >= cut-off, p = K [R|t] P through the camera's lens model (``synthgen.camera.model``).
 
     The pixel value is the point's depth along the camera axis (the z of R P + t), the same planar depth
     as the ground truth. Points behind the camera or outside the image are dropped. Real, stored and

@@ -21,7 +21,7 @@ MAX_DEPTH = 200.0  # the demo terrain's views reach ~90 m
 
 def _render(out: Path, n: int, seed: int) -> Path:
     from synthgen.config import RenderConfig
-    from synthgen.run import render
+    from synthgen.job.run import render
 
     render(
         RenderConfig(mesh=str(DEMO_MESH), n=n, out=str(out), width=WIDTH, height=HEIGHT, seed=seed, shard_size=4),

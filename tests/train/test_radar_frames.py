@@ -9,10 +9,10 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from synthgen.camera import Distortion
+from synthgen.camera.model import Distortion
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
-from synthgen.radar import T_CAM_FROM_RADAR, camera_of
+from synthgen.sensors.radar import T_CAM_FROM_RADAR, camera_of
 from synthgen.train.data import (
     RawSample,
     SampleConfig,

@@ -1,5 +1,5 @@
-"""--radar-source: corners (unchanged), simulated (synthgen.radar at every step), stored (a dataset's
-returns), all projected like real radar; the lens goes through synthgen.camera; eval per source."""
+"""--radar-source: corners (unchanged), simulated (synthgen.sensors.radar at every step), stored (a dataset's
+returns), all projected like real radar; the lens goes through synthgen.camera.model; eval per source."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from synthgen.camera import Distortion
+from synthgen.camera.model import Distortion
 from synthgen.cli import main
 from synthgen.errors import SynthgenError
-from synthgen.radar import T_CAM_FROM_RADAR, camera_of
+from synthgen.sensors.radar import T_CAM_FROM_RADAR, camera_of
 from synthgen.train.data import RawSample, SampleConfig, SampleDataset, ShardSource, training_item
 from synthgen.train.radar import draw_disks, project_radar
 
@@ -37,7 +37,7 @@ def camera_points(returns: np.ndarray) -> np.ndarray:
 def test_project_radar_for_a_pinhole_is_the_k_multiply():
     returns = random_returns(40)
     cam = camera_points(returns)
-    pix = cam @ K.T  # the projection project_radar made before it used synthgen.camera
+    pix = cam @ K.T  # the projection project_radar made before it used synthgen.camera.model
     u, v = pix[:, 0] / pix[:, 2], pix[:, 1] / pix[:, 2]
     inside = (np.rint(u) >= 0) & (np.rint(u) < 320) & (np.rint(v) >= 0) & (np.rint(v) < 240)
     expected = draw_disks(np.column_stack([u, v, cam[:, 2]])[inside], 240, 320)

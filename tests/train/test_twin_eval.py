@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from synthgen.cli import main
-from synthgen.export import export
+from synthgen.commands.export import export
 from tests.train.conftest import DEMO_MESH, INPUT_SIZE, MAX_DEPTH
 
 pytestmark = pytest.mark.slow  # trains on the shared rendered datasets

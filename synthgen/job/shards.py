@@ -1,0 +1,133 @@
+"""Rendering a list of shards in one Blender session: the unit of work every backend runs.
+
+Any process that sees the output directory can run it: the job itself, a local worker, a Ray
+task, a SLURM task. Since a shard's bytes depend only on its sample indices, whoever renders it
+writes the same bytes.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+from synthgen.camera.rolling import RollingShutter
+from synthgen.config import RenderConfig, effects_of, intrinsics_of
+from synthgen.dataset.writer import DatasetWriter
+from synthgen.job.output import output_error
+from synthgen.mesh import warn_all
+from synthgen.mesh.load import Mesh, load_mesh
+from synthgen.poses.source import pose_source
+from synthgen.render.session import BlenderSession, Frame, SceneSpec, View
+
+IN_FLIGHT = 2  # frames queued in Blender at once: the host prepares one while Blender renders one
+
+Reporter = Callable[[int, int], None]  # (newly accepted, newly rejected) frames
+
+
+def scene_spec(config: RenderConfig, mesh: Mesh) -> SceneSpec:
+    blender_mesh, blender_matrix = mesh.blender_source
+    return SceneSpec(
+        str(blender_mesh),
+        blender_matrix,
+        intrinsics_of(config),
+        config.shading,
+        config.samples,
+        config.device,
+        config.seed,
+        normals="normal" in config.outputs,
+        custom_camera=RollingShutter.of(effects_of(config), config.seed) is not None,
+    )
+
+
+def render_shards(
+    config: RenderConfig,
+    shards: Iterable[int],
+    blender: str | None = None,
+    reporter: Reporter | None = None,
+    log_name: str = "blender.log",
+    mesh: Mesh | None = None,
+) -> int:
+    """Render the missing samples of ``shards`` in one Blender session, packing each shard when complete.
+
+    ``shards`` may be a lazy iterator (a work queue); ``mesh`` saves loading it again in the
+    process that already has it. Returns the frames rendered.
+    """
+    out = Path(config.out)
+    mesh = mesh or load_mesh(config.mesh, config.up_axis)
+    spec = scene_spec(config, mesh)
+    source = pose_source(config, mesh)
+    del mesh  # the pose checks keep what they need
+    try:
+        writer = DatasetWriter(out, config.n, config.shard_size)
+    except OSError as exc:
+        raise output_error(exc, out) from None
+    report = reporter or (lambda accepted, rejected: None)
+    # Lazy: a shard another process packed in the meantime is skipped when its turn comes. A unit (a
+    # sample, or a sequence whole) is rendered again unless all of it is staged.
+    todo = (
+        i
+        for s in shards
+        if not writer.is_packed(s)
+        for unit in source.units(writer.ranges[s])
+        if not all(writer.is_staged(i) for i in unit)
+        for i in unit
+    )
+
+    def submit_next(session: BlenderSession | None) -> View | None:
+        i = next(todo, None)
+        if i is None:
+            return None
+        before = source.rejected
+        pose = source.first(i)
+        report(0, source.rejected - before)
+        if session is not None:
+            session.submit(pose, source.row_poses(pose))
+        return pose
+
+    def store(encode: Callable[[Frame], dict[int, dict[str, bytes]]], frame: Frame) -> None:
+        """Encode, stage and (when its shard is complete) pack what a frame gives: on the writer thread."""
+        for index, members in encode(frame).items():
+            writer.stage(index, members)
+            writer.pack(writer.shard_of(index))
+
+    first = submit_next(None)  # a hopeless mesh fails here, before Blender starts
+    if first is None:
+        return 0
+    stored: deque[Future] = deque()
+    rendered = 0
+
+    def settle(pending: int) -> None:
+        """Collect finished writes (raising the first error), waiting until at most ``pending`` are left."""
+        nonlocal rendered
+        while stored and (len(stored) > pending or stored[0].done()):
+            stored.popleft().result()
+            rendered += 1
+            report(1, 0)
+
+    try:
+        # Encoding and writing run on a thread of their own while the main thread keeps Blender
+        # fed: Blender renders the next frame meanwhile instead of waiting for the host.
+        with (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-writer") as pool,
+            BlenderSession(spec, writer.state_dir / "logs" / log_name, blender) as session,
+        ):
+            warn_all(session.info.get("warnings", []))
+            session.submit(first, source.row_poses(first))
+            while session.pending:
+                while session.pending < IN_FLIGHT and submit_next(session) is not None:
+                    pass
+                pose, frame = session.receive()
+                before = source.rejected
+                again = source.redo(pose, frame)
+                if again is not None:
+                    session.submit(again, source.row_poses(again))
+                    report(0, source.rejected - before)
+                    continue
+                stored.append(pool.submit(store, source.encoder(pose), frame))
+                settle(IN_FLIGHT)
+            settle(0)
+    except OSError as exc:
+        raise output_error(exc, out) from None
+    return rendered

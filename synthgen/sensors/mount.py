@@ -1,0 +1,50 @@
+"""Where a sensor sits on the camera: its mount, ``T_cam_from_<sensor>`` (p_cam = T p_sensor, OpenCV camera axes).
+
+Every sensor's extrinsics setting (``--radar-extrinsics``, ``--lidar-extrinsics``, ``--imu-extrinsics``: 16
+numbers, row-major) is read here, by one parser with one message and one rigidity check
+(``synthgen.rigid.check_rigid``); each sensor declares its default mount once, as its module's ``MOUNT``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from synthgen.errors import SynthgenError
+from synthgen.rigid import check_rigid
+
+
+@dataclass(frozen=True)
+class Mount:
+    """A sensor's mount: its name (``radar``: the flag ``--radar-extrinsics``, the matrix ``T_cam_from_radar``)
+    and the transform a job uses when none is given."""
+
+    sensor: str
+    default: np.ndarray  # 4 x 4, T_cam_from_<sensor>
+
+    def __post_init__(self) -> None:
+        check_rigid(self.default, f"{self.sensor}'s default mount")
+
+    @property
+    def flag(self) -> str:
+        return f"--{self.sensor}-extrinsics"
+
+    @property
+    def frame(self) -> str:
+        return f"T_cam_from_{self.sensor}"
+
+    def T_cam_from_sensor(self, values: Sequence[float] | np.ndarray | None) -> np.ndarray:
+        """The setting's 16 numbers as a checked 4 x 4 (the default where not given), or one SynthgenError
+        line naming the flag."""
+        if values is None:
+            return self.default
+        count = len(values) if isinstance(values, (tuple, list, np.ndarray)) else 1
+        try:
+            T = np.asarray(values, dtype=np.float64)
+        except (TypeError, ValueError):
+            T = None
+        if T is None or T.shape != (16,):
+            raise SynthgenError(f"{self.flag} takes the 16 numbers of {self.frame} (row-major 4x4), got {count}")
+        return check_rigid(T.reshape(4, 4), f"{self.flag} ({self.frame})")

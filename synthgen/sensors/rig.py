@@ -1,0 +1,366 @@
+"""What a sample records about itself, and what a dataset's manifest says about all of them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from synthgen.camera.alignment import MISREGISTERED_PX, misregistration_px, offset_px, subpixel_shift_px
+from synthgen.camera.camfx import CameraEffects
+from synthgen.camera.model import Intrinsics
+from synthgen.camera.motion import FrameMotion
+from synthgen.camera.pose import Pose
+from synthgen.camera.visibility import surface_depth
+from synthgen.config import RenderConfig, effects_of, lidar_of, radar_of
+from synthgen.dataset.members import encoded
+from synthgen.render.session import Frame
+from synthgen.sensors.lidar import COLUMNS, LidarModel, T_world_from_lidar, scan
+from synthgen.sensors.radar import RadarModel, simulate
+
+if TYPE_CHECKING:
+    from synthgen.mesh.raycast import RayCaster
+
+REJECTION_KINDS = ("no_surface", "precheck", "render")
+RADAR_STREAM = 0x52414452  # "RADR": each sample's radar draws from its own stream, apart from its poses'
+LIDAR_STREAM = 0x4C494452  # "LIDR": and its LiDAR's range noise from another
+
+
+@dataclass(frozen=True)
+class SimulatedRadar:
+    """A job's radar (``--radar``): each sample's returns are drawn from (seed, index) alone, so they are
+    the same whatever the workers, like the sample itself."""
+
+    model: RadarModel
+    T_cam_from_radar: np.ndarray
+    seed: int
+
+    @classmethod
+    def of(cls, config: RenderConfig) -> SimulatedRadar | None:
+        radar = radar_of(config)
+        return None if radar is None else cls(radar[0], radar[1], config.seed)
+
+    def record(self) -> dict[str, Any]:
+        """The model and extrinsics, as the manifest and every sample's JSON state them."""
+        return {"model": self.model.as_dict(), "T_cam_from_radar": self.T_cam_from_radar.tolist()}
+
+    def returns(self, index: int, depth: np.ndarray, normal: np.ndarray | None, intr: Intrinsics) -> np.ndarray:
+        rng = np.random.default_rng([self.seed, index, 0, RADAR_STREAM])
+        return simulate(depth, intr.K, normal, self.model, self.T_cam_from_radar, rng, distortion=intr.distortion)
+
+
+@dataclass(frozen=True)
+class SimulatedCamera:
+    """A job's camera effects (``--camera-effects``): each sample's drawn from (seed, index) alone."""
+
+    effects: CameraEffects
+    seed: int
+
+    @classmethod
+    def of(cls, config: RenderConfig) -> SimulatedCamera | None:
+        effects = effects_of(config)
+        return None if effects is None else cls(effects, config.seed)
+
+    def record(self) -> dict[str, Any]:
+        """The model, as the manifest states it."""
+        return self.effects.as_dict()
+
+    def image(
+        self,
+        index: int,
+        rgb: np.ndarray,
+        intr: Intrinsics,
+        depth: np.ndarray | None = None,
+        motion: FrameMotion | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Sample ``index``'s image through the camera; with the frame's depth and the camera's motion
+        around the render's instant, motion blur over a drawn exposure time (``synthgen.camera.motionblur``)."""
+        if depth is not None and motion is not None:
+            depth = surface_depth(depth)  # background: no surface, not blurred
+        return self.effects.apply(rgb, intr, self.seed, index, depth=depth, motion=motion)
+
+    def still_motion(self, index: int, T_local_from_cam: np.ndarray) -> FrameMotion | None:
+        """A still's motion within its exposure: its pose moving at the drawn ``velocity_world`` (none
+        without ``speed_mps``: a still that does not move, which an exposure time alone does not blur)."""
+        if not self.effects.moves:
+            return None
+        return self.effects.drawn(self.seed, index).still_motion(T_local_from_cam)
+
+
+@dataclass(frozen=True)
+class SimulatedLidar:
+    """A job's LiDAR (``--lidar``): each sample's scan is cast from its pose against the host's mesh, its
+    noise drawn from (seed, index) alone."""
+
+    model: LidarModel
+    T_cam_from_lidar: np.ndarray
+    seed: int
+
+    @classmethod
+    def of(cls, config: RenderConfig) -> SimulatedLidar | None:
+        lidar = lidar_of(config)
+        return None if lidar is None else cls(lidar[0], lidar[1], config.seed)
+
+    def record(self) -> dict[str, Any]:
+        """The model and extrinsics, as the manifest and every sample's JSON state them."""
+        return {
+            "model": self.model.as_dict(),
+            "T_cam_from_lidar": self.T_cam_from_lidar.tolist(),
+            "columns": list(COLUMNS),
+        }
+
+    def still(self, caster: RayCaster, T_local_from_cam: np.ndarray, index: int) -> LidarShot:
+        """A still sample's scan: from the camera's pose, the whole scan at once; a rosette's pattern
+        starts where sample ``index``'s scan period would (consecutive samples trace other directions)."""
+        T = T_world_from_lidar(T_local_from_cam, self.T_cam_from_lidar)
+        return LidarShot(self, caster, T, index * self.model.scan_period_s)
+
+    def swept(
+        self, caster: RayCaster, T_local_from_cam_at: Callable[[np.ndarray], np.ndarray], t_s: float
+    ) -> LidarShot:
+        """A sequence frame's scan, starting at the frame's time ``t_s``: each column from the camera's pose
+        at its own time (``T_local_from_cam_at`` of absolute times, (M,) -> (M, 4, 4))."""
+        T_cam_from_lidar = self.T_cam_from_lidar
+        return LidarShot(
+            self, caster, lambda t: T_world_from_lidar(T_local_from_cam_at(t_s + t), T_cam_from_lidar), t_s
+        )
+
+
+@dataclass(frozen=True)
+class LidarShot:
+    """What one sample's scan needs: the LiDAR, the mesh and the pose (fixed, or a function of the time
+    within the scan)."""
+
+    lidar: SimulatedLidar
+    caster: RayCaster
+    pose: np.ndarray | Callable[[np.ndarray], np.ndarray]
+    scan_start_s: float
+
+    def points(self, index: int) -> np.ndarray:
+        rng = np.random.default_rng([self.lidar.seed, index, 0, LIDAR_STREAM])
+        return scan(self.lidar.model, self.caster, self.pose, rng, self.scan_start_s)
+
+
+def frame_members(
+    index: int,
+    frame: Frame,
+    depth: np.ndarray,
+    intr: Intrinsics,
+    radar: SimulatedRadar | None,
+    camera: SimulatedCamera | None = None,
+    lidar: LidarShot | None = None,
+    motion: FrameMotion | None = None,
+) -> tuple[dict[str, bytes], dict[str, Any]]:
+    """The members a frame gives (all but the JSON) and what its JSON says of them.
+
+    With camera effects the rgb member holds the effects' image (a PNG: JPEG, where the effects
+    include it, is applied and decoded again, so the member's format never changes); with the camera's
+    ``motion`` around the frame's instant, blurred over the drawn exposure (depth stays the render's)."""
+    meta: dict[str, Any] = {}
+    rgb = frame.rgb
+    if camera is not None:
+        rgb, meta["camera_effects"] = camera.image(index, rgb, intr, depth, motion)
+    values: dict[str, Any] = {"rgb.png": rgb, "depth.exr": depth}
+    if frame.normal is not None:
+        values["normal.exr"] = frame.normal
+    if radar is not None:
+        returns = radar.returns(index, depth, frame.normal, intr)
+        values["radar.npy"] = returns
+        meta["radar"] = {**radar.record(), "returns": len(returns)}
+    if lidar is not None:
+        points = lidar.points(index)
+        values["lidar.npy"] = points
+        meta["lidar"] = {**lidar.lidar.record(), "scan_start_s": lidar.scan_start_s, "points": len(points)}
+    return encoded(values), meta
+
+
+@dataclass
+class Rejections:
+    """Why candidates of one sample were turned down (recorded in the sample's JSON)."""
+
+    no_surface: int = 0
+    precheck: int = 0
+    render: int = 0
+    blur: int | None = None  # blurrier than --max-blur; None (not in the JSON) without it
+
+    def as_dict(self) -> dict[str, int]:
+        out = {k: getattr(self, k) for k in REJECTION_KINDS}
+        return out if self.blur is None else {**out, "blur": self.blur}
+
+
+def camera_meta(index: int, intr: Intrinsics, T_local_from_cam: np.ndarray, offset: np.ndarray) -> dict[str, Any]:
+    """What every sample's JSON says of its camera; the pose goes back to the mesh's own (world) coordinates."""
+    T = T_local_from_cam.copy()
+    T[:3, 3] += offset
+    return {
+        "index": index,
+        "width": intr.width,
+        "height": intr.height,
+        "K": intr.K.tolist(),
+        "distortion": intr.distortion.as_dict(),
+        "T_world_from_cam": T.tolist(),
+    }
+
+
+def sample_meta(pose: Pose, intr: Intrinsics, rej: Rejections, depth: np.ndarray, offset: np.ndarray) -> dict[str, Any]:
+    """The sample's JSON; heights go back to the mesh's own (world) coordinates too."""
+    return {
+        **camera_meta(pose.index, intr, pose.T_local_from_cam, offset),
+        "altitude_m": pose.altitude_m,
+        "ground_z_m": pose.ground_z + float(offset[2]),
+        "tilt_x_deg": pose.tilt_x_deg,
+        "tilt_y_deg": pose.tilt_y_deg,
+        "yaw_deg": pose.yaw_deg,
+        "off_nadir_deg": pose.off_nadir_deg,
+        "sun_elevation_deg": pose.sun_elevation_deg,
+        "sun_azimuth_deg": pose.sun_azimuth_deg,
+        "depth_min_m": float(depth.min()),
+        "depth_max_m": float(depth.max()),
+        "attempt": pose.attempt,
+        "rejected": rej.as_dict(),
+        **(pose.gsd or {}),
+    }
+
+
+def encode_sample(
+    pose: Pose,
+    frame: Frame,
+    intr: Intrinsics,
+    rej: Rejections,
+    offset: np.ndarray,
+    radar: SimulatedRadar | None = None,
+    camera: SimulatedCamera | None = None,
+    lidar: LidarShot | None = None,
+) -> dict[str, bytes]:
+    """The sample's members by suffix (the writer packs them in ``members.MEMBERS`` order)."""
+    motion = None if camera is None else camera.still_motion(pose.index, pose.T_local_from_cam)
+    members, meta = frame_members(pose.index, frame, frame.depth, intr, radar, camera, lidar, motion)
+    return {**members, **encoded({"json": {**sample_meta(pose, intr, rej, frame.depth, offset), **meta}})}
+
+
+def distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the accepted poses look like: rejection biases them, so users must be able to see it."""
+
+    def summary(values: list[float]) -> dict[str, float]:
+        a = np.asarray(values, dtype=np.float64)
+        return {
+            "mean": float(a.mean()),
+            "min": float(a.min()),
+            "p5": float(np.percentile(a, 5)),
+            "p50": float(np.percentile(a, 50)),
+            "p95": float(np.percentile(a, 95)),
+            "max": float(a.max()),
+        }
+
+    kinds = (*REJECTION_KINDS, "blur") if any("blur" in m["rejected"] for m in metas) else REJECTION_KINDS
+    rejected = {k: sum(m["rejected"].get(k, 0) for m in metas) for k in kinds}
+    candidates = len(metas) + sum(rejected.values())
+    return {
+        **gsd_distribution(metas),
+        "candidates": candidates,
+        "acceptance_rate": len(metas) / candidates,
+        "rejected": rejected,
+        "altitude_m": summary([m["altitude_m"] for m in metas]),
+        "off_nadir_deg": summary([m["off_nadir_deg"] for m in metas]),
+        "tilt_x_deg": summary([m["tilt_x_deg"] for m in metas]),
+        "tilt_y_deg": summary([m["tilt_y_deg"] for m in metas]),
+        "depth_m": {"min": min(m["depth_min_m"] for m in metas), "max": max(m["depth_max_m"] for m in metas)},
+    }
+
+
+def gsd_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
+    """Median, min and max of the samples' blur ratio and GSDs (synthgen.poses.gsd), where they record them."""
+    if not any("blur_ratio" in m for m in metas):
+        return {}
+
+    def spread(key: str) -> dict[str, float] | None:
+        a = np.array([m[key] for m in metas if m.get(key) is not None], dtype=np.float64)
+        return {"median": float(np.median(a)), "min": float(a.min()), "max": float(a.max())} if len(a) else None
+
+    return {key: spread(key) for key in ("blur_ratio", "texture_gsd_m", "pixel_gsd_m")}
+
+
+def twin_meta(
+    index: int,
+    photo: str,
+    T_local_from_cam: np.ndarray,
+    intr: Intrinsics,
+    depth: np.ndarray,
+    offset: np.ndarray,
+    altitude_m: float | None,
+    alignment: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """A real shot's JSON: its photo's name, how much of it has depth, and how photo and render align."""
+    valid = depth > 0
+    return {
+        **camera_meta(index, intr, T_local_from_cam, offset),
+        "photo": photo,
+        "altitude_m": altitude_m,
+        "valid_fraction": float(valid.mean()),
+        "depth_min_m": float(depth[valid].min()) if valid.any() else None,
+        "depth_max_m": float(depth[valid].max()) if valid.any() else None,
+        "alignment": alignment,
+    }
+
+
+def twin_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
+    """A twin dataset's summary: how much of each photo has depth, and how well photos and renders align.
+
+    ``subpixel_shift_median_px`` is the median of the shots' sub-pixel shifts, per axis (a constant
+    offset across shots shows there); ``misregistered`` lists the shots (index, and photo in
+    ``misregistered_photos``) whose sub-pixel shift is ``MISREGISTERED_PX`` or more long; ``shifted``
+    those whose integer best shift is not zero.
+    """
+    valid = np.array([m["valid_fraction"] for m in metas])
+    aligned = [m for m in metas if m["alignment"] is not None]
+    ncc = np.array([m["alignment"]["ncc"] for m in aligned])
+    shifts = np.array([subpixel_shift_px(m["alignment"]) for m in aligned]).reshape(-1, 2)
+    off = sorted(
+        (m for m in aligned if misregistration_px(m["alignment"]) >= MISREGISTERED_PX), key=lambda m: m["index"]
+    )
+    return {
+        **gsd_distribution(metas),
+        "shots": len(metas),
+        "photos": len(aligned),
+        "valid_fraction": {"mean": float(valid.mean()), "min": float(valid.min())},
+        "alignment": {
+            "ncc_median": float(np.median(ncc)) if len(ncc) else None,
+            "ncc_min": float(ncc.min()) if len(ncc) else None,
+            "subpixel_shift_median_px": np.median(shifts, axis=0).tolist() if len(shifts) else None,
+            "shifted": sorted(m["index"] for m in aligned if offset_px(m["alignment"]) > 0),
+            "misregistered": [m["index"] for m in off],
+            "misregistered_photos": [m["photo"] for m in off],
+        },
+        **refinement_distribution(metas),
+    }
+
+
+def refinement_distribution(metas: list[dict[str, Any]]) -> dict[str, Any]:
+    """--refine-poses: the shots' registration before and after, their corrections and the flagged ones
+    (nothing for a twin rendered without it, whose manifest stays as it was)."""
+    refined = [m for m in metas if "refinement" in m]
+    if not refined:
+        return {}
+
+    def median(key: str, sub: str | None = None) -> float:
+        values = [m["refinement"][key] if sub is None else m["refinement"][key][sub] for m in refined]
+        if sub == "subpixel_shift_px":
+            values = [float(np.hypot(*v)) for v in values]
+        return float(np.median(values))
+
+    flagged = sorted((m for m in refined if m["refinement"]["flag"]), key=lambda m: m["index"])
+    return {
+        "refinement": {
+            "shots": len(refined),
+            "shift_median_px": {
+                "before": median("before", "subpixel_shift_px"),
+                "after": median("after", "subpixel_shift_px"),
+            },
+            "ncc_median": {"before": median("before", "ncc"), "after": median("after", "ncc")},
+            "correction_median": {"m": median("correction_m"), "deg": median("correction_deg")},
+            "flagged": [m["index"] for m in flagged],
+            "flags": [m["refinement"]["flag"] for m in flagged],
+        }
+    }
