@@ -138,6 +138,14 @@ def _add_render(sub: Any) -> None:
         "spin axis up the image)",
     )
     p.add_argument(
+        "--sensor",
+        dest="sensors",
+        action="append",
+        metavar="MODULE:CLASS",
+        help="a sensor of your own, by its import path: its members are written with every sample "
+        "(repeatable); see docs/developing.md, Adding a sensor",
+    )
+    p.add_argument(
         "--outputs",
         metavar="LIST",
         help="what each sample holds: rgb,depth (default), plus normal (surface normals in the camera "
@@ -324,8 +332,11 @@ def _cmd_merge(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
+    from synthgen.dataset.reader import read_manifest
     from synthgen.dataset.verify import verify
+    from synthgen.sensors.plugins import load_recorded
 
+    load_recorded(read_manifest(args.dir))  # the channels of the job's own sensors (--sensor), if any
     problems, checked = verify(args.dir)
     for problem in problems:
         print(f"{args.dir}: {problem}", file=sys.stderr)

@@ -143,6 +143,9 @@ class RenderConfig:
     # Twins: each shot's pose registered to its photo (synthgen.camera.refine); --refine-max M DEG bounds it.
     refine_poses: bool = False
     refine_max: tuple[float, float] | None = None
+    # Sensors declared outside the package, by import path (MODULE:CLASS, synthgen.sensors.plugins); left out
+    # of the record while none is given.
+    sensors: tuple[str, ...] = ()
 
     def resolved(self) -> RenderConfig:
         """The same settings with the camera's defaults filled in (what the manifest records)."""
@@ -214,10 +217,26 @@ class RenderConfig:
         lidar_of(self)
         self._validate_blur()
         self._validate_sequence()
+        self._validate_sensors()
         if self.refinement() is not None and not self.poses:
             raise SynthgenError(
                 "--refine-poses registers a twin's shots to their photos: it needs --poses (a flight with photos)"
             )
+
+    def _validate_sensors(self) -> None:
+        """--sensor MODULE:CLASS: each importable and a sensor, none given twice, keys apart."""
+        if not (isinstance(self.sensors, (tuple, list)) and all(isinstance(s, str) for s in self.sensors)):
+            raise SynthgenError(f"--sensor takes MODULE:CLASS import paths, got {self.sensors!r}")
+        if not self.sensors:
+            return
+        from synthgen.sensors.plugins import load_sensor  # the channel table (OpenCV): only for a job that has one
+
+        keys: dict[str, str] = {}
+        for spec in self.sensors:
+            key = load_sensor(spec).key
+            if key in keys:
+                raise SynthgenError(f"--sensor {spec}: its key {key!r} is {keys[key]}'s too")
+            keys[key] = spec
 
     def _validate_blur(self) -> None:
         if self.max_blur is not None and not (self.max_blur > 0 and np.isfinite(self.max_blur)):
@@ -393,6 +412,7 @@ class RenderConfig:
         d["crs_offset"] = None if self.crs_offset is None else list(self.crs_offset)
         d["lidar_extrinsics"] = None if self.lidar_extrinsics is None else list(self.lidar_extrinsics)
         d["refine_max"] = None if self.refine_max is None else list(self.refine_max)
+        d["sensors"] = list(self.sensors)
         return d
 
     def dataset_settings(self) -> dict[str, Any]:
@@ -419,6 +439,8 @@ class RenderConfig:
                 d.pop(key)
         if not d.get("strict"):  # the default: jobs made before --strict existed keep their records
             d.pop("strict")
+        if not d["sensors"]:  # a job with only synthgen's own sensors: the record it had before plugins
+            d.pop("sensors")
         if not d["texture_gsd"]:  # datasets that do not record it keep the records they had before
             d.pop("texture_gsd")
         refine = self.refinement()
@@ -460,6 +482,7 @@ TUPLE_SETTINGS = (
     "lidar_extrinsics",
     "refine_max",
     "span",
+    "sensors",
 )
 
 

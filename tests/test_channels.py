@@ -64,7 +64,7 @@ def examples() -> dict[str, object]:
 
 def test_every_channel_has_an_encoder_whose_bytes_decode_to_the_value():
     values = examples()
-    assert set(values) | COPIED == set(BY_SUFFIX), "a channel without an example here, or one without an encoder"
+    assert set(values) | COPIED == {m.suffix for m in MEMBERS}, "a channel without an example, or without an encoder"
     for suffix, data in encoded(values).items():
         m = BY_SUFFIX[suffix]
         decoded = m.decode(data)
@@ -99,8 +99,8 @@ def test_every_channel_declares_where_it_comes_from_and_images_their_hooks():
 
 
 def test_the_reader_s_sample_has_a_field_per_channel():
-    fields = {f.name for f in dataclasses.fields(Sample)} - {"key"}
-    assert fields == set(CHANNELS), "Sample's fields and the channel table differ"
+    fields = {f.name for f in dataclasses.fields(Sample)} - {"key", "extra"}  # extra: channels added (--sensor)
+    assert fields == {m.name for m in MEMBERS}, "Sample's fields and the channel table differ"
 
 
 def test_the_trainer_moves_every_image_channel_it_carries_by_its_hooks():

@@ -278,7 +278,7 @@ def test_a_render_blurs_a_step_by_speed_times_exposure_and_keeps_its_depth(tmp_p
     from synthgen.job.shards import scene_spec
     from synthgen.mesh.load import load_mesh
     from synthgen.render.session import BlenderSession
-    from synthgen.sensors.rig import Rejections, SimulatedCamera, encode_sample
+    from synthgen.sensors.rig import Rejections, Rig, SimulatedCamera, encode_sample
     from tests.conftest import reference_depth
 
     path = edge_plane(tmp_path)
@@ -303,7 +303,7 @@ def test_a_render_blurs_a_step_by_speed_times_exposure_and_keeps_its_depth(tmp_p
         index = heading_along_x(fx, seed)
         pose_i = Pose(index, 0, T, h, 0.0, 0.0, 0.0, 0.0, 60.0, 0.0)
         camera = SimulatedCamera(fx, seed)
-        on = encode_sample(pose_i, frame, intr, Rejections(), mesh.offset, camera=camera)
+        on = encode_sample(pose_i, frame, intr, Rejections(), mesh.offset, rig=Rig(camera))
         meta = json.loads(on["json"])["camera_effects"]
         v_cam = T[:3, :3].T @ np.array(meta["velocity_world"])
         expected = abs(v_cam[0]) * exposure * intr.fx / h
@@ -318,7 +318,7 @@ def test_a_render_blurs_a_step_by_speed_times_exposure_and_keeps_its_depth(tmp_p
         assert measured == pytest.approx(expected, rel=0.05)
         assert centre == pytest.approx(intr.cx, abs=0.3)
         assert on["depth.exr"] == plain["depth.exr"]
-        again = encode_sample(pose_i, frame, intr, Rejections(), mesh.offset, camera=SimulatedCamera(fx, seed))
+        again = encode_sample(pose_i, frame, intr, Rejections(), mesh.offset, rig=Rig(SimulatedCamera(fx, seed)))
         assert again == on
     mid = reference_depth(path, intr.K, T, intr.width, intr.height)
     depth = decode_depth_exr(plain["depth.exr"])
@@ -326,7 +326,7 @@ def test_a_render_blurs_a_step_by_speed_times_exposure_and_keeps_its_depth(tmp_p
     start = T.copy()
     start[:3, 3] -= np.array([16.0, 0.0, 0.0]) * 0.025 / 2  # where the exposure began
     assert np.abs(depth - reference_depth(path, intr.K, start, intr.width, intr.height)).max() > 5e-3
-    off = encode_sample(pose, frame, intr, Rejections(), mesh.offset, camera=SimulatedCamera(CameraEffects(), seed))
+    off = encode_sample(pose, frame, intr, Rejections(), mesh.offset, rig=Rig(SimulatedCamera(CameraEffects(), seed)))
     assert off["rgb.png"] == plain["rgb.png"] and off["depth.exr"] == plain["depth.exr"]
 
 
@@ -403,7 +403,7 @@ def test_a_rolling_shutter_render_blurs_each_row_over_its_own_exposure(tmp_path)
     from synthgen.job.shards import scene_spec
     from synthgen.mesh.load import load_mesh
     from synthgen.render.session import BlenderSession
-    from synthgen.sensors.rig import Rejections, SimulatedCamera, encode_sample
+    from synthgen.sensors.rig import Rejections, Rig, SimulatedCamera, encode_sample
 
     path = edge_plane(tmp_path)
     intr = EDGE_INTR
@@ -420,7 +420,7 @@ def test_a_rolling_shutter_render_blurs_each_row_over_its_own_exposure(tmp_path)
     with BlenderSession(spec, tmp_path / "log.txt") as session:
         session.submit(pose, rows)
         _, frame = session.receive()
-    on = encode_sample(pose, frame, intr, Rejections(), mesh.offset, camera=SimulatedCamera(fx, seed))
+    on = encode_sample(pose, frame, intr, Rejections(), mesh.offset, rig=Rig(SimulatedCamera(fx, seed)))
     meta = json.loads(on["json"])["camera_effects"]
 
     vx = float(np.array(meta["velocity_world"])[0])  # camera x is world x

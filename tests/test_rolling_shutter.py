@@ -211,7 +211,7 @@ def test_each_candidate_of_the_pose_search_gets_its_own_rows(terrain, tmp_path):
         return PoseSearch.for_mesh(config, load_mesh(terrain))
 
     moving = search("readout_time_s: [0.01, 0.03]\nspeed_mps: [5, 15]\n")
-    drawn = moving.camera.effects.drawn(moving.config.seed, 0)
+    drawn = moving.rig.camera.effects.drawn(moving.config.seed, 0)
     a, b = moving.find(0, 0, Rejections()), moving.find(0, 1, Rejections())
     for pose in (a, b):
         T0 = pose.T_local_from_cam

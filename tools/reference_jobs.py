@@ -7,7 +7,7 @@ The jobs (small, a few seconds each on two cores): the demo's stills; a radtan l
 LiDAR; a random flight with flow, an IMU and LiDAR; camera effects with the texture GSD; a twin of the first
 job's shots (exported as poses.csv and rendered through --poses). Each job runs as ``python -m synthgen``, so
 the synthgen that is imported decides (``PYTHONPATH=OTHER_CHECKOUT`` renders with another version; the jobs
-run inside OUT_DIR, which holds no ``synthgen`` package). Listed: every member of every shard, the manifest and the
+run inside OUT_DIR, which holds no ``synthgen`` package). Listed: every member of every shard, the manifest, the dataset card (README.md) and the
 recorded settings (``.synthgen/settings.json``, which decides whether an old dataset resumes).
 """
 
@@ -54,7 +54,7 @@ def render(out: Path) -> None:
     lines = []
     for name in [*JOBS, "twin"]:
         d = out / name
-        for f in ("manifest.json", ".synthgen/settings.json"):
+        for f in ("manifest.json", "README.md", ".synthgen/settings.json"):
             lines.append(f"{name}/{f} {hashlib.sha256((d / f).read_bytes()).hexdigest()}")
         for shard in sorted((d / "shards").glob("*.tar")):
             with tarfile.open(shard) as tar:

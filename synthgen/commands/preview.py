@@ -39,7 +39,15 @@ from synthgen.camera.model import Distortion, Intrinsics, rays_through
 from synthgen.camera.pose import Pose
 from synthgen.config import RenderConfig, checked, intrinsics_of
 from synthgen.dataset.codec import eight_bit
-from synthgen.dataset.reader import Dataset, Sample, decode_sample, iter_shard_members, iter_shard_meta, open_dataset
+from synthgen.dataset.reader import (
+    Dataset,
+    Sample,
+    decode_sample,
+    iter_shard_members,
+    iter_shard_meta,
+    open_dataset,
+    read_manifest,
+)
 from synthgen.dataset.writer import key_of
 from synthgen.errors import SynthgenError
 from synthgen.job.progress import Progress
@@ -53,6 +61,7 @@ from synthgen.poses.twin import FlightSource
 from synthgen.render.session import View
 from synthgen.sensors.flow import VALID, flow_to_color
 from synthgen.sensors.lidar import project as project_lidar
+from synthgen.sensors.plugins import load_recorded
 from synthgen.sensors.rig import Rejections, twin_distribution
 from synthgen.train.radar import project_radar, synthetic_radar
 
@@ -304,7 +313,11 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
     im = ax_depth.imshow(sample.depth, cmap="viridis", interpolation="antialiased")
     fig.colorbar(im, ax=ax_depth, fraction=0.05, pad=0.02).set_label("m", fontsize=7)
     blur = f", blur {meta['blur_ratio']:.1f}x" if meta.get("blur_ratio") is not None else ""  # texel / pixel GSD
-    ax_depth.set_title(f"depth {sample.depth.min():.1f}..{sample.depth.max():.1f} m{blur}{radar}{lidar}", fontsize=7)
+    # Members of sensors declared outside the package (--sensor): named, with their shape.
+    added = "".join(f"; {name} {'x'.join(map(str, np.shape(value)))}" for name, value in sample.extra.items())
+    ax_depth.set_title(
+        f"depth {sample.depth.min():.1f}..{sample.depth.max():.1f} m{blur}{radar}{lidar}{added}", fontsize=7
+    )
     for ax in (ax_rgb, ax_depth):
         ax.set_xticks([])
         ax.set_yticks([])
@@ -549,6 +562,7 @@ def preview_dataset(
     """Draw a rendered dataset: ``n`` random samples, every pose, and the figure its kind draws."""
     if n < 1:
         raise SynthgenError(f"--n must be at least 1 sample to show, got {n}")
+    load_recorded(read_manifest(root))  # the channels of the job's own sensors (--sensor), if any
     ds = open_dataset(root)
     m = ds.manifest
     located = [(shard, meta) for shard in ds.shard_paths for meta in iter_shard_meta(shard)]

@@ -18,21 +18,6 @@ import yaml
 from synthgen.dataset.members import BY_SUFFIX, SUFFIXES
 
 CARD = "README.md"
-# How each member shows on the Hub (``datasets.Features`` in their YAML form): PNG and JPEG as images, the
-# EXRs as bytes (``synthgen.dataset.hf.decode`` decodes them), .npy as the nested lists ``datasets`` makes.
-FEATURE_YAML: dict[str, dict[str, Any]] = {
-    "rgb.png": {"dtype": "image"},
-    "depth.exr": {"dtype": "binary"},
-    "normal.exr": {"dtype": "binary"},
-    "radar.npy": {"list": {"list": "float32"}},
-    "lidar.npy": {"list": {"list": "float32"}},
-    "flow.exr": {"dtype": "binary"},
-    "flow_mask.png": {"dtype": "image"},
-    "imu.npy": {"list": {"list": "float64"}},
-    "photo.jpg": {"dtype": "image"},
-    "photo.png": {"dtype": "image"},
-    "json": {"dtype": "json"},
-}
 WDS_KEYS = ("__key__", "__url__")  # the columns datasets' webdataset loader adds
 
 
@@ -46,7 +31,7 @@ def shard_suffixes(paths: Iterable[Path]) -> list[str]:
 
 
 def card_header(suffixes: list[str], kind: str) -> dict[str, Any]:
-    features = [{"name": s, **FEATURE_YAML[s]} for s in suffixes]
+    features = [{"name": s, **BY_SUFFIX[s].feature} for s in suffixes]
     features += [{"name": k, "dtype": "string"} for k in WDS_KEYS]
     return {
         "license": "other",

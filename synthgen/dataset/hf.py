@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from synthgen.dataset.card import FEATURE_YAML, WDS_KEYS, shard_suffixes
+from synthgen.dataset.card import WDS_KEYS, shard_suffixes
 from synthgen.dataset.members import BY_SUFFIX
 from synthgen.dataset.reader import open_dataset
 
@@ -48,7 +48,7 @@ def features(root: str | Path, decode_images: bool = False) -> Any:
     import datasets
 
     ds = open_dataset(root)
-    yml = [{"name": s, **FEATURE_YAML[s]} for s in shard_suffixes(ds.shard_paths)]
+    yml = [{"name": s, **BY_SUFFIX[s].feature} for s in shard_suffixes(ds.shard_paths)]
     yml += [{"name": k, "dtype": "string"} for k in WDS_KEYS]
     out = datasets.Features._from_yaml_list(yml)
     if not decode_images:

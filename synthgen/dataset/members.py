@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import json
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
@@ -36,6 +36,7 @@ from synthgen.dataset.codec import (
     encode_npy,
     encode_png,
 )
+from synthgen.errors import SynthgenError
 
 Check = Callable[[Any, int, int], "str | None"]  # (decoded value, height, width) -> a problem, or None
 
@@ -177,6 +178,10 @@ NORMAL_CONVENTION = {
 }
 
 
+BINARY: Mapping[str, Any] = {"dtype": "binary"}
+IMAGE: Mapping[str, Any] = {"dtype": "image"}
+
+
 @dataclass(frozen=True)
 class Channel:
     """One file of a sample: ``<key>.<suffix>`` in the shard, ``Sample.<name>`` once decoded.
@@ -200,6 +205,10 @@ class Channel:
     note_key: str | None = None
     flip_horizontal: Callable[[np.ndarray], np.ndarray] | None = None  # None: not an image
     resize: Callable[[np.ndarray, tuple[int, int]], np.ndarray] | None = None  # (value, (height, width))
+    # How it shows on the Hugging Face Hub (``datasets.Features`` in their YAML form, the dataset card's):
+    # PNG and JPEG as images, the EXRs as bytes (``synthgen.dataset.hf.decode`` decodes them), .npy as the
+    # nested lists ``datasets`` makes.
+    feature: Mapping[str, Any] = field(default_factory=lambda: BINARY)
 
     @property
     def image(self) -> bool:
@@ -223,6 +232,7 @@ MEMBERS: tuple[Channel, ...] = (
         output="rgb",
         flip_horizontal=MIRROR,
         resize=BICUBIC,
+        feature=IMAGE,
     ),
     Channel(
         "depth",
@@ -237,6 +247,7 @@ MEMBERS: tuple[Channel, ...] = (
         output="depth",
         flip_horizontal=MIRROR,
         resize=NEAREST,
+        feature=BINARY,
     ),
     Channel(
         "normal",
@@ -253,6 +264,7 @@ MEMBERS: tuple[Channel, ...] = (
         note_key="normal",
         flip_horizontal=Mirror(negate=(0,)),
         resize=NEAREST,
+        feature=BINARY,
     ),
     Channel(
         "radar",
@@ -264,6 +276,7 @@ MEMBERS: tuple[Channel, ...] = (
         encode=encode_npy,
         source="host:radar.simulate from depth + normal + the rig's extrinsics",
         asked_by="--radar MODEL",
+        feature={"list": {"list": "float32"}},
     ),
     Channel(
         "lidar",
@@ -275,6 +288,7 @@ MEMBERS: tuple[Channel, ...] = (
         encode=encode_npy,
         source="host:lidar.scan of the mesh from the pose (swept in sequences) + the LiDAR's extrinsics",
         asked_by="--lidar MODEL",
+        feature={"list": {"list": "float32"}},
     ),
     Channel(
         "flow",
@@ -295,6 +309,7 @@ MEMBERS: tuple[Channel, ...] = (
         note_key="flow",
         flip_horizontal=Mirror(negate=(0,)),
         resize=Resize(cv2.INTER_NEAREST, scales=True),
+        feature=BINARY,
     ),
     Channel(
         "flow_mask",
@@ -318,6 +333,7 @@ MEMBERS: tuple[Channel, ...] = (
         note_key="flow",
         flip_horizontal=MIRROR,
         resize=NEAREST,
+        feature=IMAGE,
     ),
     Channel(
         "imu",
@@ -329,6 +345,7 @@ MEMBERS: tuple[Channel, ...] = (
         encode=functools.partial(encode_npy, dtype=np.float64),
         source="host:imu.imu_samples from the trajectory's analytic derivatives",
         asked_by="--trajectory ... --imu HZ",
+        feature={"list": {"list": "float64"}},
     ),
     Channel(
         "photo",
@@ -341,6 +358,7 @@ MEMBERS: tuple[Channel, ...] = (
         asked_by="--poses ... --images DIR",
         flip_horizontal=MIRROR,
         resize=BICUBIC,
+        feature=IMAGE,
     ),
     Channel(
         "photo",
@@ -354,6 +372,7 @@ MEMBERS: tuple[Channel, ...] = (
         asked_by="--poses ... --images DIR",
         flip_horizontal=MIRROR,
         resize=BICUBIC,
+        feature=IMAGE,
     ),
     Channel(
         "meta",
@@ -365,15 +384,62 @@ MEMBERS: tuple[Channel, ...] = (
         encode=encode_json,
         source="host:the pose source's record of the sample",
         asked_by="always",
+        feature={"dtype": "json"},
     ),
 )
-BY_SUFFIX = {m.suffix: m for m in MEMBERS}
-SUFFIXES = tuple(BY_SUFFIX)
+# The channels of sensors declared outside the package (``register``), in the order they were added, and
+# the key of the sensor that writes each (its record's key in the manifest), by suffix.
+ADDED: list[Channel] = []
+ADDED_BY: dict[str, str] = {}
+# Lookups over MEMBERS and ADDED, the JSON last (a staged sample counts only once whole); ``register``
+# updates them in place, so every module that imported them sees an added channel.
+BY_SUFFIX: dict[str, Channel] = {}
+SUFFIXES: list[str] = []
 REQUIRED = tuple(m.suffix for m in MEMBERS if m.required)
-DECODERS: dict[str, Callable[[bytes], Any]] = {m.suffix: m.decode for m in MEMBERS}
+DECODERS: dict[str, Callable[[bytes], Any]] = {}
 CHANNELS: dict[str, Channel] = {}  # by name: the first row of a name (photo has two files, one per format)
-for _m in MEMBERS:
-    CHANNELS.setdefault(_m.name, _m)
+
+
+def rows() -> tuple[Channel, ...]:
+    """Every channel a sample may hold, in packing order: the table's, then the added ones, the JSON last."""
+    return (*MEMBERS[:-1], *ADDED, MEMBERS[-1])
+
+
+def _index() -> None:
+    every = rows()
+    BY_SUFFIX.clear()
+    BY_SUFFIX.update((m.suffix, m) for m in every)
+    SUFFIXES[:] = list(BY_SUFFIX)
+    DECODERS.clear()
+    DECODERS.update((m.suffix, m.decode) for m in every)
+    CHANNELS.clear()
+    for m in every:
+        CHANNELS.setdefault(m.name, m)
+
+
+_index()
+
+
+def register(channel: Channel, sensor: str) -> None:
+    """Add the channel of a sensor declared outside the package (``synthgen.sensors.plugins``): written by
+    the rig, packed before the JSON, read into ``Sample.extra`` and checked by ``verify`` like a row of the
+    table; ``sensor`` is the key of the sensor that writes it. Adding the same row again does nothing; another
+    row of a suffix or a name taken is an error."""
+    if BY_SUFFIX.get(channel.suffix) == channel:
+        return
+    if channel.suffix in BY_SUFFIX or channel.name in CHANNELS or channel.required:
+        why = "is required" if channel.required else "is taken"
+        raise SynthgenError(f"channel {channel.name!r} ({channel.suffix}) cannot be added: its name or suffix {why}")
+    ADDED.append(channel)
+    ADDED_BY[channel.suffix] = sensor
+    _index()
+
+
+def drop_added() -> None:
+    """Forget every added channel: the table as the package declares it (for tests that add their own)."""
+    ADDED.clear()
+    ADDED_BY.clear()
+    _index()
 
 
 def encoded(values: Mapping[str, Any]) -> dict[str, bytes]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import tarfile
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,12 @@ class Sample:
     flow: np.ndarray | None = None  # HxWx2 float32 (du, dv) px to the next frame of a sequence; its last has none
     flow_mask: np.ndarray | None = None  # HxW uint8: 0 valid, 1 leaves the next image, 2 occluded, 3 no surface
     imu: np.ndarray | None = None  # M x 7 float64: t ax ay az wx wy wz since the previous frame, IMU frame
+    # The members of channels added by sensors declared outside the package (``members.register``), by name.
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def channel(self, name: str) -> Any:
+        """The decoded member of channel ``name`` (a field, or an added channel's; None where the sample has none)."""
+        return getattr(self, name) if name in FIELDS else self.extra.get(name)
 
     @property
     def K(self) -> np.ndarray:
@@ -48,6 +54,9 @@ class Sample:
     @property
     def T_world_from_cam(self) -> np.ndarray:
         return np.asarray(self.meta["T_world_from_cam"], dtype=np.float64)
+
+
+FIELDS = frozenset(f.name for f in fields(Sample)) - {"key", "extra"}
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:
@@ -111,7 +120,8 @@ def decode_sample(key: str, members: dict[str, bytes], where: str = "") -> Sampl
             raise SynthgenError(f"{where}sample {key}: bad JSON: {exc}") from None
         except SynthgenError as exc:
             raise SynthgenError(f"{where}sample {key}: {suffix}: {exc}") from None
-    return Sample(key=key, **values)
+    extra = {name: values.pop(name) for name in list(values) if name not in FIELDS}
+    return Sample(key=key, **values, extra=extra)
 
 
 @dataclass(frozen=True)

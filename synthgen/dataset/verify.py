@@ -12,7 +12,7 @@ import numpy as np
 
 from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.camera.pose import camera_rotation
-from synthgen.dataset.members import BY_SUFFIX, MEMBERS
+from synthgen.dataset.members import ADDED_BY, BY_SUFFIX, rows
 from synthgen.dataset.reader import decode_sample, iter_shard_members, read_manifest
 from synthgen.errors import SynthgenError
 from synthgen.files import file_sha256
@@ -124,12 +124,13 @@ def verify(root: str | Path) -> tuple[list[str], int]:
     kind = KINDS[manifest.get("kind", "stills")]
     K = np.asarray(manifest["camera"]["K"])
     W, H = manifest["camera"]["width"], manifest["camera"]["height"]
-    # Members the job's outputs promise every sample (datasets of the default outputs record none), and the
-    # simulated sensors its settings name (--radar, --lidar: a setting of the member's name).
+    # Members the job's outputs promise every sample (datasets of the default outputs record none), the
+    # simulated sensors its settings name (--radar, --lidar: a setting of the member's name) and the sensors
+    # declared outside the package whose record the manifest holds (under the sensor's key).
     promised = [
         m.suffix
-        for m in MEMBERS
-        if (m.name in config.get("outputs", ()) or config.get(m.name) is not None)
+        for m in rows()
+        if (m.name in config.get("outputs", ()) or config.get(m.name) is not None or ADDED_BY.get(m.suffix) in manifest)
         and not m.required
         and kind.dataset is None
     ]  # a kind with checks of its own checks what its samples hold
@@ -170,7 +171,7 @@ def verify(root: str | Path) -> tuple[list[str], int]:
                     problems.append(f"{where}: JSON index {index} differs from its key")
                 for suffix in members:
                     member = BY_SUFFIX[suffix]
-                    problem = member.check(getattr(s, member.name), H, W)
+                    problem = member.check(s.channel(member.name), H, W)
                     if problem:
                         problems.append(f"{where}: {suffix} {problem}")
                 lacking = [suffix for suffix in promised if suffix not in members]

@@ -61,11 +61,9 @@ from synthgen.render.session import Frame
 from synthgen.sensors.flow import forward_flow
 from synthgen.sensors.imu import ImuSettings, add_imu_noise, imu_rng, imu_samples
 from synthgen.sensors.rig import (
-    SimulatedCamera,
-    SimulatedLidar,
-    SimulatedRadar,
+    Capture,
+    Rig,
     camera_meta,
-    frame_members,
     gsd_distribution,
 )
 
@@ -190,18 +188,16 @@ class SequenceSource:
     intr: Intrinsics
     offset: np.ndarray
     settings: Any
-    radar: SimulatedRadar | None
+    rig: Rig
     imu: ImuSettings | None
-    camera: SimulatedCamera | None
     rejected: int = 0
-    lidar: SimulatedLidar | None = None
     gsd: TextureGsd | None = None  # --texture-gsd: the full mesh's caster and texel footprints
     rolling: RollingShutter | None = None
     _plans: OrderedDict[int, tuple[FlightPlan, np.ndarray | None]] = field(default_factory=OrderedDict)
     _held: dict[int, _Held] = field(default_factory=dict)  # by sequence: touched on the writer thread only
 
     @classmethod
-    def for_mesh(cls, config: RenderConfig, mesh: Mesh) -> SequenceSource:
+    def for_mesh(cls, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> SequenceSource:
         checks = pose_check_mesh(mesh)
         intr = intrinsics_of(config)
         caster = RayCaster(checks.vertices, checks.faces)
@@ -211,10 +207,8 @@ class SequenceSource:
             intr,
             mesh.offset,
             planner_settings(config, intr, mesh),
-            SimulatedRadar.of(config),
+            Rig.of(config) if rig is None else rig,
             ImuSettings.of(config.imu, config.imu_extrinsics, config.imu_noise),
-            SimulatedCamera.of(config),
-            lidar=SimulatedLidar.of(config),
             gsd=gsd_of(config, mesh, caster if checks is mesh else None),
             rolling=RollingShutter.of(effects_of(config), config.seed),
         )
@@ -334,13 +328,15 @@ class SequenceSource:
         self, pose: FramePose, plan: FlightPlan, imu: np.ndarray | None, frame: Frame, depth: np.ndarray
     ) -> _Held:
         """A frame's members but its flow, and its JSON; ``depth`` is its surface depth (``surface_depth``)."""
-        lidar = None
-        if self.lidar is not None:  # swept: each column from the pose at its time (carried on past the plan's ends)
-            lidar = self.lidar.swept(self.caster, lidar_poses(plan), pose.t_s)
+        camera = self.rig.camera
         motion = None  # motion blur: the trajectory around the frame's instant
-        if self.camera is not None and self.camera.effects.moves:
+        if camera is not None and camera.effects.moves:
             motion = along_trajectory(plan.trajectory, pose.t_s)
-        members, extra = frame_members(pose.index, frame, depth, self.intr, self.radar, self.camera, lidar, motion)
+        # What sweeps over time (a LiDAR's columns) is seen from the pose at its own time, carried on past the
+        # plan's ends.
+        T_at = lidar_poses(plan) if self.rig.scans_mesh else None
+        seen = Capture(pose.index, frame, depth, self.intr, pose.T_local_from_cam, self.caster, T_at, pose.t_s, motion)
+        members, extra = self.rig.frame_members(seen)
         t = np.array([pose.t_s])
         R = pose.T_local_from_cam[:3, :3]
         ground = float(self.caster.surface_height(pose.T_local_from_cam[None, :2, 3])[0])

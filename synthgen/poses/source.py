@@ -16,6 +16,7 @@ from synthgen.poses import twin as flight
 from synthgen.poses.sequence import SequenceSource, replay_configured
 from synthgen.poses.stills import PoseSearch
 from synthgen.render.session import Frame, View
+from synthgen.sensors.rig import Rig
 
 P = TypeVar("P", bound=View)
 
@@ -59,13 +60,14 @@ def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     return config  # a planned sequence's n: config.make_config; a replay's: replay_configured
 
 
-def pose_source(config: RenderConfig, mesh: Mesh) -> PoseSource[Any]:
-    """The job's source: a flight's shots (``--poses``), else the random search."""
+def pose_source(config: RenderConfig, mesh: Mesh, rig: Rig) -> PoseSource[Any]:
+    """The job's source, handed the job's rig: a flight's shots (``--poses``), sequences (``--trajectory``),
+    else the random search."""
     source: PoseSource[Any]
     if config.poses:
-        source = flight.FlightSource(config, mesh)
+        source = flight.FlightSource(config, mesh, rig)
     elif config.trajectory:
-        source = SequenceSource.for_mesh(config, mesh)
+        source = SequenceSource.for_mesh(config, mesh, rig)
     else:
-        source = PoseSearch.for_mesh(config, mesh)
+        source = PoseSearch.for_mesh(config, mesh, rig)
     return source

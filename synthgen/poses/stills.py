@@ -26,7 +26,7 @@ from synthgen.mesh.load import Mesh
 from synthgen.mesh.raycast import RayCaster
 from synthgen.poses.gsd import TextureGsd, gsd_of
 from synthgen.render.session import Frame
-from synthgen.sensors.rig import Rejections, SimulatedCamera, SimulatedLidar, SimulatedRadar, encode_sample
+from synthgen.sensors.rig import Rejections, Rig, encode_sample
 
 XY_DRAWS = 64  # horizontal positions tried per candidate before it counts as "no surface below"
 SurfaceFn = Callable[[np.ndarray], np.ndarray]  # (N, 2) xy -> (N,) height of the uppermost surface, NaN if none
@@ -50,7 +50,13 @@ class PoseSearch:
     """
 
     def __init__(
-        self, config: RenderConfig, mesh: Mesh, caster: RayCaster, intr: Intrinsics, gsd: TextureGsd | None = None
+        self,
+        config: RenderConfig,
+        mesh: Mesh,
+        caster: RayCaster,
+        intr: Intrinsics,
+        gsd: TextureGsd | None = None,
+        rig: Rig | None = None,
     ) -> None:
         self.config, self.caster, self.intr = config, caster, intr
         # The full mesh's texel footprints and caster (``gsd_of``), where the job records or bounds the blur
@@ -58,9 +64,7 @@ class PoseSearch:
         self.gsd = gsd
         self.xy_bounds = mesh.bounds[:, :2]
         self.offset = mesh.offset
-        self.radar = SimulatedRadar.of(config)
-        self.camera = SimulatedCamera.of(config)
-        self.lidar = SimulatedLidar.of(config)
+        self.rig = Rig.of(config) if rig is None else rig  # the job's, handed over; built here for a dry run
         self.rolling = RollingShutter.of(effects_of(config), config.seed)
         self.tried = 0
         self.passed = 0
@@ -68,12 +72,12 @@ class PoseSearch:
         self._rejections: dict[int, Rejections] = {}  # of the samples between first() and encoder()
 
     @classmethod
-    def for_mesh(cls, config: RenderConfig, mesh: Mesh) -> PoseSearch:
+    def for_mesh(cls, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> PoseSearch:
         """Candidates over the full mesh's extent, checked on what ``pose_check_mesh`` gives."""
         checks = pose_check_mesh(mesh)
         caster = RayCaster(checks.vertices, checks.faces)
         gsd = gsd_of(config, mesh, caster if checks is mesh else None)  # the full mesh's, not a proxy's
-        return cls(config, mesh, caster, intrinsics_of(config), gsd)
+        return cls(config, mesh, caster, intrinsics_of(config), gsd, rig)
 
     def new_rejections(self) -> Rejections:
         """A sample's counts: with a blur count only where ``--max-blur`` is given (else its JSON is as before)."""
@@ -105,10 +109,8 @@ class PoseSearch:
         return (range(i, i + 1) for i in indices)
 
     def encoder(self, pose: Pose) -> Callable[[Frame], dict[int, dict[str, bytes]]]:
-        rej, intr, offset, radar = self._rejections.pop(pose.index), self.intr, self.offset, self.radar
-        camera = self.camera
-        lidar = None if self.lidar is None else self.lidar.still(self.caster, pose.T_local_from_cam, pose.index)
-        return lambda frame: {pose.index: encode_sample(pose, frame, intr, rej, offset, radar, camera, lidar)}
+        rej, intr, offset, rig, caster = self._rejections.pop(pose.index), self.intr, self.offset, self.rig, self.caster
+        return lambda frame: {pose.index: encode_sample(pose, frame, intr, rej, offset, rig, caster)}
 
     def find(self, index: int, start: int, rej: Rejections) -> Pose:
         for attempt in range(start, self.config.max_attempts):

@@ -36,7 +36,7 @@ from synthgen.poses.gsd import gsd_of
 from synthgen.poses.sfm import Placement, Reconstruction, Shot, read_poses
 from synthgen.poses.sfm.common import PHOTO_FORMATS, PhotoLookup
 from synthgen.render.session import Frame
-from synthgen.sensors.rig import SimulatedCamera, SimulatedLidar, SimulatedRadar, frame_members, twin_meta
+from synthgen.sensors.rig import Capture, Rig, twin_meta
 
 SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 45.0, 180.0  # lit shading of a flight without a sun setting
 # A photo's file -> its member: JPEG kept as JPEG; PNG and TIFF (8 or 16 bits) as PNG, lossless at their depth.
@@ -219,16 +219,14 @@ class FlightSource:
 
     rejected = 0
 
-    def __init__(self, config: RenderConfig, mesh: Mesh) -> None:
+    def __init__(self, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> None:
         self.config = config
         self.caster = RayCaster(mesh.vertices, mesh.faces)
         recon = read_flight(config, mesh, self.caster)
         self.shots = recon.shots[: config.n]
         self.cameras = shot_cameras(recon, config.width, config.height)[: config.n]
         self.offset = mesh.offset
-        self.radar = SimulatedRadar.of(config)
-        self.camera = SimulatedCamera.of(config)
-        self.lidar = SimulatedLidar.of(config)
+        self.rig = Rig.of(config) if rig is None else rig
         self.gsd = gsd_of(config, mesh, self.caster)  # None unless --texture-gsd
         self.rolling = RollingShutter.of(effects_of(config), config.seed)
         self.refine = config.refinement()
@@ -280,15 +278,15 @@ class FlightSource:
         ground = float(self.caster.surface_height(pose.T_local_from_cam[None, :2, 3])[0])
         altitude = float(pose.T_local_from_cam[2, 3] - ground) if math.isfinite(ground) else None
         path, intr = photo_path(pose.shot, self.config), pose.intrinsics
-        lidar = None if self.lidar is None else self.lidar.still(self.caster, pose.T_local_from_cam, pose.index)
         gsd = {} if self.gsd is None else self.gsd.of_view(pose.T_local_from_cam, intr).as_dict()
         refinement = self.refined.pop(pose.index, None)
         refined = {} if refinement is None else refinement.record(self.offset)
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
             depth = surface_depth(frame.depth)
-            motion = None if self.camera is None else self.camera.still_motion(pose.index, pose.T_local_from_cam)
-            members, extra = frame_members(pose.index, frame, depth, intr, self.radar, self.camera, lidar, motion)
+            T = pose.T_local_from_cam
+            seen = Capture(pose.index, frame, depth, intr, T, self.caster, motion=self.rig.still_motion(pose.index, T))
+            members, extra = self.rig.frame_members(seen)
             alignment = None
             if path is not None:
                 suffix, data, photo = photo_member(path, intr)

@@ -1,10 +1,18 @@
-"""What a sample records about itself, and what a dataset's manifest says about all of them."""
+"""The job's rig of sensors, and what a sample records about itself and a dataset's manifest about all of them.
+
+A ``Rig`` is built once per job (``Rig.of(config)``) and handed to every pose source. Each frame the source
+renders becomes a ``Capture`` (the frame, its surface depth, the camera and its pose), and the frame's members
+are a loop over the rig: the camera's effects first (they make the rgb member), then each sensor's
+``members(capture)``: the values it adds by suffix (encoded through ``members.MEMBERS``' rows) and its entry in
+the sample's JSON, under its ``key``. What a sensor states once for the whole dataset (its model, its mount)
+is its ``record()``, in the manifest under the same key.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -18,6 +26,7 @@ from synthgen.config import RenderConfig, effects_of, lidar_of, radar_of
 from synthgen.dataset.members import encoded
 from synthgen.render.session import Frame
 from synthgen.sensors.lidar import COLUMNS, LidarModel, T_world_from_lidar, scan
+from synthgen.sensors.plugins import load_sensor
 from synthgen.sensors.radar import RadarModel, simulate
 
 if TYPE_CHECKING:
@@ -36,6 +45,7 @@ class SimulatedRadar:
     model: RadarModel
     T_cam_from_radar: np.ndarray
     seed: int
+    key: ClassVar[str] = "radar"
 
     @classmethod
     def of(cls, config: RenderConfig) -> SimulatedRadar | None:
@@ -49,6 +59,11 @@ class SimulatedRadar:
     def returns(self, index: int, depth: np.ndarray, normal: np.ndarray | None, intr: Intrinsics) -> np.ndarray:
         rng = np.random.default_rng([self.seed, index, 0, RADAR_STREAM])
         return simulate(depth, intr.K, normal, self.model, self.T_cam_from_radar, rng, distortion=intr.distortion)
+
+    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The frame's returns, from its depth and normals as the camera saw them."""
+        returns = self.returns(capture.index, capture.depth, capture.frame.normal, capture.intr)
+        return {"radar.npy": returns}, {**self.record(), "returns": len(returns)}
 
 
 @dataclass(frozen=True)
@@ -97,6 +112,7 @@ class SimulatedLidar:
     model: LidarModel
     T_cam_from_lidar: np.ndarray
     seed: int
+    key: ClassVar[str] = "lidar"
 
     @classmethod
     def of(cls, config: RenderConfig) -> SimulatedLidar | None:
@@ -127,6 +143,16 @@ class SimulatedLidar:
             self, caster, lambda t: T_world_from_lidar(T_local_from_cam_at(t_s + t), T_cam_from_lidar), t_s
         )
 
+    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The frame's scan: swept along a sequence's poses, or from a still's one pose."""
+        assert capture.caster is not None, "a LiDAR scans the host's mesh: its capture needs the caster"
+        if capture.T_local_from_cam_at is not None:
+            scan_of = self.swept(capture.caster, capture.T_local_from_cam_at, capture.t_s)
+        else:
+            scan_of = self.still(capture.caster, capture.T_local_from_cam, capture.index)
+        points = scan_of.points(capture.index)
+        return {"lidar.npy": points}, {**self.record(), "scan_start_s": scan_of.scan_start_s, "points": len(points)}
+
 
 @dataclass(frozen=True)
 class LidarShot:
@@ -143,37 +169,94 @@ class LidarShot:
         return scan(self.lidar.model, self.caster, self.pose, rng, self.scan_start_s)
 
 
-def frame_members(
-    index: int,
-    frame: Frame,
-    depth: np.ndarray,
-    intr: Intrinsics,
-    radar: SimulatedRadar | None,
-    camera: SimulatedCamera | None = None,
-    lidar: LidarShot | None = None,
-    motion: FrameMotion | None = None,
-) -> tuple[dict[str, bytes], dict[str, Any]]:
-    """The members a frame gives (all but the JSON) and what its JSON says of them.
+@dataclass(frozen=True)
+class Capture:
+    """What the rig's sensors see of one rendered frame."""
 
-    With camera effects the rgb member holds the effects' image (a PNG: JPEG, where the effects
-    include it, is applied and decoded again, so the member's format never changes); with the camera's
-    ``motion`` around the frame's instant, blurred over the drawn exposure (depth stays the render's)."""
-    meta: dict[str, Any] = {}
-    rgb = frame.rgb
-    if camera is not None:
-        rgb, meta["camera_effects"] = camera.image(index, rgb, intr, depth, motion)
-    values: dict[str, Any] = {"rgb.png": rgb, "depth.exr": depth}
-    if frame.normal is not None:
-        values["normal.exr"] = frame.normal
-    if radar is not None:
-        returns = radar.returns(index, depth, frame.normal, intr)
-        values["radar.npy"] = returns
-        meta["radar"] = {**radar.record(), "returns": len(returns)}
-    if lidar is not None:
-        points = lidar.points(index)
-        values["lidar.npy"] = points
-        meta["lidar"] = {**lidar.lidar.record(), "scan_start_s": lidar.scan_start_s, "points": len(points)}
-    return encoded(values), meta
+    index: int
+    frame: Frame
+    depth: np.ndarray  # the depth member's: the render's, or its surface depth (0 where no surface)
+    intr: Intrinsics
+    T_local_from_cam: np.ndarray
+    caster: RayCaster | None = None  # the host's mesh, for sensors that cast their own rays
+    # A sequence frame: the camera's pose at absolute times ((M,) -> (M, 4, 4)) and the frame's time, for
+    # what sweeps over time (a LiDAR's columns); None for a still, seen from its one pose.
+    T_local_from_cam_at: Callable[[np.ndarray], np.ndarray] | None = None
+    t_s: float = 0.0
+    motion: FrameMotion | None = None  # the camera's motion around the frame's instant (motion blur)
+
+
+class Sensor(Protocol):
+    """One sensor of the rig: its key in the manifest and in each sample's JSON, what it states once for the
+    dataset, and what it adds to each frame."""
+
+    key: ClassVar[str]
+
+    def record(self) -> dict[str, Any]: ...
+
+    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]: ...
+
+
+# The sensors a job's settings may ask for, in the order their entries follow each other in a sample's JSON.
+SENSORS: tuple[Any, ...] = (SimulatedRadar, SimulatedLidar)
+# The manifest's order of the rig's records (the camera's effects, ``camera_effects``, among them), as
+# datasets have always had it; a sensor not named here follows them.
+MANIFEST_ORDER = ("radar", "camera_effects", "lidar")
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A job's camera effects and sensors, built once from its settings (``Rig.of``)."""
+
+    camera: SimulatedCamera | None = None
+    sensors: tuple[Sensor, ...] = ()
+
+    @classmethod
+    def of(cls, config: RenderConfig) -> Rig:
+        """synthgen's own sensors the settings ask for, then the ones declared outside (``--sensor``), in order."""
+        kinds = (*SENSORS, *(load_sensor(spec) for spec in config.sensors))
+        made = (kind.of(config) for kind in kinds)
+        return cls(SimulatedCamera.of(config), tuple(s for s in made if s is not None))
+
+    def sensor(self, key: str) -> Sensor | None:
+        return next((s for s in self.sensors if s.key == key), None)
+
+    @property
+    def scans_mesh(self) -> bool:
+        """Whether a sensor casts rays into the host's mesh (its shots need the caster)."""
+        return self.sensor("lidar") is not None
+
+    def record(self) -> dict[str, Any]:
+        """The manifest's entries of the camera's effects and the sensors, by key."""
+        records = {s.key: s.record() for s in self.sensors}
+        if self.camera is not None:
+            records["camera_effects"] = self.camera.record()
+        known = [k for k in MANIFEST_ORDER if k in records]
+        return {k: records[k] for k in [*known, *(k for k in records if k not in known)]}
+
+    def still_motion(self, index: int, T_local_from_cam: np.ndarray) -> FrameMotion | None:
+        """A still's motion within its exposure, where the camera's effects move it (``SimulatedCamera``)."""
+        return None if self.camera is None else self.camera.still_motion(index, T_local_from_cam)
+
+    def frame_members(self, capture: Capture) -> tuple[dict[str, bytes], dict[str, Any]]:
+        """The members a frame gives (all but the JSON) and what its JSON says of them.
+
+        With camera effects the rgb member holds the effects' image (a PNG: JPEG, where the effects
+        include it, is applied and decoded again, so the member's format never changes); with the camera's
+        ``motion`` around the frame's instant, blurred over the drawn exposure (depth stays the render's)."""
+        meta: dict[str, Any] = {}
+        rgb = capture.frame.rgb
+        if self.camera is not None:
+            rgb, meta["camera_effects"] = self.camera.image(
+                capture.index, rgb, capture.intr, capture.depth, capture.motion
+            )
+        values: dict[str, Any] = {"rgb.png": rgb, "depth.exr": capture.depth}
+        if capture.frame.normal is not None:
+            values["normal.exr"] = capture.frame.normal
+        for sensor in self.sensors:
+            added, meta[sensor.key] = sensor.members(capture)
+            values.update(added)
+        return encoded(values), meta
 
 
 @dataclass
@@ -230,13 +313,13 @@ def encode_sample(
     intr: Intrinsics,
     rej: Rejections,
     offset: np.ndarray,
-    radar: SimulatedRadar | None = None,
-    camera: SimulatedCamera | None = None,
-    lidar: LidarShot | None = None,
+    rig: Rig = Rig(),
+    caster: RayCaster | None = None,
 ) -> dict[str, bytes]:
-    """The sample's members by suffix (the writer packs them in ``members.MEMBERS`` order)."""
-    motion = None if camera is None else camera.still_motion(pose.index, pose.T_local_from_cam)
-    members, meta = frame_members(pose.index, frame, frame.depth, intr, radar, camera, lidar, motion)
+    """A still sample's members by suffix (the writer packs them in ``members.MEMBERS`` order)."""
+    T = pose.T_local_from_cam
+    seen = Capture(pose.index, frame, frame.depth, intr, T, caster, motion=rig.still_motion(pose.index, T))
+    members, meta = rig.frame_members(seen)
     return {**members, **encoded({"json": {**sample_meta(pose, intr, rej, frame.depth, offset), **meta}})}
 
 
