@@ -7,8 +7,9 @@ The jobs (small, a few seconds each on two cores): the demo's stills; a radtan l
 LiDAR; a random flight with flow, an IMU and LiDAR; camera effects with the texture GSD; a twin of the first
 job's shots (exported as poses.csv and rendered through --poses). Each job runs as ``python -m synthgen``, so
 the synthgen that is imported decides (``PYTHONPATH=OTHER_CHECKOUT`` renders with another version; the jobs
-run inside OUT_DIR, which holds no ``synthgen`` package). Listed: every member of every shard, the manifest, the dataset card (README.md) and the
-recorded settings (``.synthgen/settings.json``, which decides whether an old dataset resumes).
+run inside OUT_DIR, which holds no ``synthgen`` package). Listed: every member of every shard, the manifest,
+the dataset card (README.md) and the recorded settings (``.synthgen/settings.json``, which decides whether an
+old dataset resumes).
 """
 
 from __future__ import annotations
