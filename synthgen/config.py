@@ -25,6 +25,7 @@ from synthgen.yamlfile import read_yaml
 
 if TYPE_CHECKING:
     from synthgen.camera.refine import RefineSettings
+    from synthgen.sensors.rig import Rig
 
 # The paper's camera: a 4.1439 mm lens on a 4.968 x 3.726 mm sensor, at 640 x 480 pixels.
 PAPER_FOCAL_MM = 4.1439
@@ -399,6 +400,23 @@ class RenderConfig:
         from synthgen.camera.refine import RefineSettings  # OpenCV's features: imported only for a job that refines
 
         return RefineSettings.of(self.refine_poses, self.refine_max)
+
+    def rig(self) -> Rig:
+        """The job's camera effects and sensors (``synthgen.sensors.rig``), checked: synthgen's own that the
+        settings ask for (radar, then LiDAR), then the ones declared outside (``--sensor``), in order."""
+        from synthgen.sensors.rig import Rig, SimulatedCamera, SimulatedLidar, SimulatedRadar  # OpenCV's codecs
+
+        radar, lidar, effects = radar_of(self), lidar_of(self), effects_of(self)
+        own = [
+            None if radar is None else SimulatedRadar(radar[0], radar[1], self.seed),
+            None if lidar is None else SimulatedLidar(lidar[0], lidar[1], self.seed),
+        ]
+        if self.sensors:
+            from synthgen.sensors.plugins import load_sensor
+
+            own += [load_sensor(spec).of(self) for spec in self.sensors]
+        camera = None if effects is None else SimulatedCamera(effects, self.seed)
+        return Rig(camera, tuple(s for s in own if s is not None))
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

@@ -98,7 +98,7 @@ def test_no_two_modules_import_each_other():
 
 # The rooms, from the ground up: a module imports only from its own room or the rooms below it.
 # Blender's process (its launcher and the script it runs) is the ground, with the plain helpers; the
-# rig reads the job's settings, so it stands above the config, which reads the sensors' models.
+# config builds the job's camera, sensors and rig from its settings, so it stands above them.
 ROOMS = [
     (
         "ground",
@@ -117,7 +117,6 @@ ROOMS = [
     ("render", ("synthgen.render",)),
     ("sensors", ("synthgen.sensors",)),
     ("config", ("synthgen.config",)),
-    ("rig", ("synthgen.sensors.rig",)),
     ("poses", ("synthgen.poses",)),
     ("job", ("synthgen.job",)),
     ("train", ("synthgen.train",)),  # the model and its data loading: read datasets, render none
@@ -157,7 +156,7 @@ def test_no_import_runs_back_up():
 
 
 def test_the_room_finder_places_modules():
-    assert ROOMS[room_of("synthgen.sensors.rig")][0] == "rig"
+    assert ROOMS[room_of("synthgen.sensors.rig")][0] == "sensors"
     assert ROOMS[room_of("synthgen.sensors.lidar")][0] == "sensors"
     assert ROOMS[room_of("synthgen.render.process")][0] == "ground"
     assert ROOMS[room_of("synthgen.render.session")][0] == "render"

@@ -24,7 +24,7 @@ from synthgen.errors import SynthgenError
 from synthgen.files import atomic_write
 from synthgen.mesh.load import Mesh
 from synthgen.poses.sequence import sequence_distribution, sequence_record
-from synthgen.sensors.rig import Rig, distribution, twin_distribution
+from synthgen.sensors.rig import distribution, twin_distribution
 
 SETTINGS = "settings.json"
 # What a dataset's manifest states of its samples, by the kind of its pose source (stills: none stated).
@@ -83,7 +83,7 @@ def job_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
     return {
         **flight,
         **channel_notes(config.outputs),  # what the manifest says of each channel asked for (members.MEMBERS)
-        **Rig.of(config).record(),  # the camera's effects and each sensor: model, mount
+        **config.rig().record(),  # the camera's effects and each sensor: model, mount
         "num_samples": config.n,
         "seed": config.seed,
         "config": config.dataset_settings(),

@@ -20,7 +20,6 @@ from synthgen.mesh import warn_all
 from synthgen.mesh.load import Mesh, load_mesh
 from synthgen.poses.source import pose_source
 from synthgen.render.session import BlenderSession, Frame, SceneSpec, View
-from synthgen.sensors.rig import Rig
 
 IN_FLIGHT = 2  # frames queued in Blender at once: the host prepares one while Blender renders one
 
@@ -58,7 +57,7 @@ def render_shards(
     out = Path(config.out)
     mesh = mesh or load_mesh(config.mesh, config.up_axis)
     spec = scene_spec(config, mesh)
-    source = pose_source(config, mesh, Rig.of(config))  # the job's sensors, built once for its sources
+    source = pose_source(config, mesh, config.rig())  # the job's sensors, built once for its sources
     del mesh  # the pose checks keep what they need
     try:
         writer = DatasetWriter(out, config.n, config.shard_size)

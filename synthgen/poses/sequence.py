@@ -207,7 +207,7 @@ class SequenceSource:
             intr,
             mesh.offset,
             planner_settings(config, intr, mesh),
-            Rig.of(config) if rig is None else rig,
+            config.rig() if rig is None else rig,
             ImuSettings.of(config.imu, config.imu_extrinsics, config.imu_noise),
             gsd=gsd_of(config, mesh, caster if checks is mesh else None),
             rolling=RollingShutter.of(effects_of(config), config.seed),

@@ -64,7 +64,7 @@ class PoseSearch:
         self.gsd = gsd
         self.xy_bounds = mesh.bounds[:, :2]
         self.offset = mesh.offset
-        self.rig = Rig.of(config) if rig is None else rig  # the job's, handed over; built here for a dry run
+        self.rig = config.rig() if rig is None else rig  # the job's, handed over; built here for a dry run
         self.rolling = RollingShutter.of(effects_of(config), config.seed)
         self.tried = 0
         self.passed = 0

@@ -226,7 +226,7 @@ class FlightSource:
         self.shots = recon.shots[: config.n]
         self.cameras = shot_cameras(recon, config.width, config.height)[: config.n]
         self.offset = mesh.offset
-        self.rig = Rig.of(config) if rig is None else rig
+        self.rig = config.rig() if rig is None else rig
         self.gsd = gsd_of(config, mesh, self.caster)  # None unless --texture-gsd
         self.rolling = RollingShutter.of(effects_of(config), config.seed)
         self.refine = config.refinement()

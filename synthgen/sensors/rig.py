@@ -1,6 +1,6 @@
 """The job's rig of sensors, and what a sample records about itself and a dataset's manifest about all of them.
 
-A ``Rig`` is built once per job (``Rig.of(config)``) and handed to every pose source. Each frame the source
+A ``Rig`` is built once per job (``config.rig()``) and handed to every pose source. Each frame the source
 renders becomes a ``Capture`` (the frame, its surface depth, the camera and its pose), and the frame's members
 are a loop over the rig: the camera's effects first (they make the rgb member), then each sensor's
 ``members(capture)``: the values it adds by suffix (encoded through ``members.MEMBERS``' rows) and its entry in
@@ -22,11 +22,9 @@ from synthgen.camera.model import Intrinsics
 from synthgen.camera.motion import FrameMotion
 from synthgen.camera.pose import Pose
 from synthgen.camera.visibility import surface_depth
-from synthgen.config import RenderConfig, effects_of, lidar_of, radar_of
 from synthgen.dataset.members import encoded
 from synthgen.render.session import Frame
 from synthgen.sensors.lidar import COLUMNS, LidarModel, T_world_from_lidar, scan
-from synthgen.sensors.plugins import load_sensor
 from synthgen.sensors.radar import RadarModel, simulate
 
 if TYPE_CHECKING:
@@ -46,11 +44,6 @@ class SimulatedRadar:
     T_cam_from_radar: np.ndarray
     seed: int
     key: ClassVar[str] = "radar"
-
-    @classmethod
-    def of(cls, config: RenderConfig) -> SimulatedRadar | None:
-        radar = radar_of(config)
-        return None if radar is None else cls(radar[0], radar[1], config.seed)
 
     def record(self) -> dict[str, Any]:
         """The model and extrinsics, as the manifest and every sample's JSON state them."""
@@ -72,11 +65,6 @@ class SimulatedCamera:
 
     effects: CameraEffects
     seed: int
-
-    @classmethod
-    def of(cls, config: RenderConfig) -> SimulatedCamera | None:
-        effects = effects_of(config)
-        return None if effects is None else cls(effects, config.seed)
 
     def record(self) -> dict[str, Any]:
         """The model, as the manifest states it."""
@@ -113,11 +101,6 @@ class SimulatedLidar:
     T_cam_from_lidar: np.ndarray
     seed: int
     key: ClassVar[str] = "lidar"
-
-    @classmethod
-    def of(cls, config: RenderConfig) -> SimulatedLidar | None:
-        lidar = lidar_of(config)
-        return None if lidar is None else cls(lidar[0], lidar[1], config.seed)
 
     def record(self) -> dict[str, Any]:
         """The model and extrinsics, as the manifest and every sample's JSON state them."""
@@ -197,8 +180,6 @@ class Sensor(Protocol):
     def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]: ...
 
 
-# The sensors a job's settings may ask for, in the order their entries follow each other in a sample's JSON.
-SENSORS: tuple[Any, ...] = (SimulatedRadar, SimulatedLidar)
 # The manifest's order of the rig's records (the camera's effects, ``camera_effects``, among them), as
 # datasets have always had it; a sensor not named here follows them.
 MANIFEST_ORDER = ("radar", "camera_effects", "lidar")
@@ -206,17 +187,11 @@ MANIFEST_ORDER = ("radar", "camera_effects", "lidar")
 
 @dataclass(frozen=True)
 class Rig:
-    """A job's camera effects and sensors, built once from its settings (``Rig.of``)."""
+    """A job's camera effects and sensors, built once from its settings (``RenderConfig.rig()``), their entries
+    in a sample's JSON in this order."""
 
     camera: SimulatedCamera | None = None
     sensors: tuple[Sensor, ...] = ()
-
-    @classmethod
-    def of(cls, config: RenderConfig) -> Rig:
-        """synthgen's own sensors the settings ask for, then the ones declared outside (``--sensor``), in order."""
-        kinds = (*SENSORS, *(load_sensor(spec) for spec in config.sensors))
-        made = (kind.of(config) for kind in kinds)
-        return cls(SimulatedCamera.of(config), tuple(s for s in made if s is not None))
 
     def sensor(self, key: str) -> Sensor | None:
         return next((s for s in self.sensors if s.key == key), None)
