@@ -92,13 +92,13 @@ def test_the_cycle_finder_finds_cycles():
 
 def test_no_two_modules_import_each_other():
     graph = import_graph()
-    assert "synthgen.job.run" in graph and "synthgen.render.worker" in graph
+    assert "synthgen.job.run" in graph and "synthgen.blender.worker" in graph
     assert cycles(graph) == []
 
 
 # The rooms, from the ground up: a module imports only from its own room or the rooms below it.
-# Blender's process (its launcher and the script it runs) is the ground, with the plain helpers; the
-# config builds the job's camera, sensors and rig from its settings, so it stands above them.
+# Blender's process (synthgen.blender: its launcher and the script it runs) is the ground, with the plain
+# helpers; the config builds the job's camera, sensors and rig from its settings, so it stands above them.
 ROOMS = [
     (
         "ground",
@@ -107,8 +107,7 @@ ROOMS = [
             "synthgen.files",
             "synthgen.yamlfile",
             "synthgen.rigid",
-            "synthgen.render.process",
-            "synthgen.render.worker",
+            "synthgen.blender",
         ),
     ),
     ("mesh", ("synthgen.mesh",)),
@@ -158,7 +157,7 @@ def test_no_import_runs_back_up():
 def test_the_room_finder_places_modules():
     assert ROOMS[room_of("synthgen.sensors.rig")][0] == "sensors"
     assert ROOMS[room_of("synthgen.sensors.lidar")][0] == "sensors"
-    assert ROOMS[room_of("synthgen.render.process")][0] == "ground"
+    assert ROOMS[room_of("synthgen.blender.process")][0] == "ground"
     assert ROOMS[room_of("synthgen.render.session")][0] == "render"
     assert ROOMS[room_of("synthgen")][0] == "face"
 
@@ -171,7 +170,7 @@ def test_layers():
         assert "synthgen.camera.visibility" not in below, f"{reader} reaches the pose checks"
     for reader in [m for m in graph if m.startswith("synthgen.poses.sfm")]:  # pose sources: pure file readers
         below = reaches(graph, reader)
-        for far in ("synthgen.render.session", "synthgen.render.worker", "synthgen.poses.stills", "synthgen.job.run"):
+        for far in ("synthgen.render.session", "synthgen.blender.worker", "synthgen.poses.stills", "synthgen.job.run"):
             assert far not in below, f"{reader} reaches {far}"
     assert "synthgen.mesh.load" not in reaches(graph, "synthgen.dataset.writer")
     assert "synthgen.train.model" not in reaches(graph, "synthgen.train.data")  # transformers, for a constant
@@ -183,4 +182,4 @@ def test_layers():
             and any((getattr(n, "module", None) or a.name).split(".")[0] == "bpy" for a in n.names)
             for n in ast.walk(tree)
         )
-        assert uses_bpy == (name == "synthgen.render.worker"), name
+        assert uses_bpy == (name == "synthgen.blender.worker"), name

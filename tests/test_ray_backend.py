@@ -245,6 +245,6 @@ def test_crashing_task_keeps_its_traceback(ray_env, tmp_path):
     )
     assert m and m[1] == m[2] == m[3], result.stderr
     trace = (logs / f"ray-shard-{m[1]}.error.log").read_text()
-    assert "synthgen/render/process.py" in trace and "in answer" in trace
+    assert "synthgen/blender/process.py" in trace and "in answer" in trace
     assert trace.rstrip().endswith("json.decoder.JSONDecodeError: Expecting value: line 1 column 1 (char 0)")
     assert "fake-blender: answering garbage" in (logs / f"blender-shard{m[1]}.log").read_text()

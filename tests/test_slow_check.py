@@ -28,7 +28,7 @@ TINY = ["--mesh", DEMO, "--n", "1", "--width", "32", "--height", "24", "--device
 
 @pytest.fixture(scope="session")
 def rendered(tmp_path_factory):
-    from synthgen.render.process import WorkerProcess  # what every render session starts
+    from synthgen.blender.process import WorkerProcess  # what every render session starts
 
     with WorkerProcess(tmp_path_factory.mktemp("logs") / "blender.log"):
         pass
@@ -58,7 +58,7 @@ def test_render_in_process(tmp_path):
 
 
 def test_render_caught_by_the_test(tmp_path):
-    from synthgen.render.process import WorkerProcess
+    from synthgen.blender.process import WorkerProcess
 
     try:
         WorkerProcess(tmp_path / "blender.log").close()
@@ -105,7 +105,7 @@ def test_the_check_fails_tests_that_start_blender_or_ray_unmarked(pytester, monk
     out = result.stdout.str()
     outcomes = result.parseoutcomes()
     assert (outcomes.get("passed"), outcomes.get("failed"), outcomes.get("errors")) == (1, 4, 2), out
-    worker = "starts Blender (the render worker: *synthgen/render/worker.py *)"
+    worker = "starts Blender (the render worker: *synthgen/blender/worker.py *)"
     result.stdout.fnmatch_lines_random(
         [
             f"test_inner.py::test_render_in_process {worker} {HOW}*",
@@ -142,7 +142,7 @@ def test_training_is_noticed_where_the_loop_starts(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "argv, what",
     [
-        ([sys.executable, str(REPO / "synthgen" / "render" / "worker.py"), "3", "4"], slow_guard.BLENDER),
+        ([sys.executable, str(REPO / "synthgen" / "blender" / "worker.py"), "3", "4"], slow_guard.BLENDER),
         (["/usr/bin/blender", "-b", "--factory-startup"], slow_guard.BLENDER),
         ("blender --version", slow_guard.BLENDER),
         (["/x/ray/core/src/ray/gcs/gcs_server", "--port=0"], slow_guard.RAY),

@@ -57,7 +57,7 @@ from synthgen.poses.logs.imu_check import imu_check_lines
 from synthgen.poses.sequence import SequenceSource, past_mesh_words, replay_line
 from synthgen.poses.source import configured
 from synthgen.poses.stills import PoseSearch
-from synthgen.poses.twin import FlightSource
+from synthgen.poses.twin import TwinSource
 from synthgen.render.session import View
 from synthgen.sensors.flow import VALID, flow_to_color
 from synthgen.sensors.lidar import project as project_lidar
@@ -705,7 +705,7 @@ def dry_run_flight(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     t0 = time.monotonic()
     mesh = load_mesh(config.mesh, config.up_axis)
     config = checked(configured(config, mesh))
-    source = FlightSource(config, mesh)
+    source = TwinSource(config, mesh)
     metas = []
     for i in range(config.n):
         pose = source.first(i)

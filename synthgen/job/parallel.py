@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
+from synthgen.blender.process import die_with_parent, sigint_ignored
 from synthgen.config import RenderConfig
 from synthgen.dataset.writer import STATE_DIR
 from synthgen.errors import SynthgenError
 from synthgen.job.progress import Progress
 from synthgen.job.shards import render_shards
-from synthgen.render.process import die_with_parent, sigint_ignored
 
 
 def slurm_part() -> tuple[int, int] | None:

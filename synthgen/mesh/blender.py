@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from synthgen.blender.process import WorkerProcess
 from synthgen.errors import SynthgenError
 from synthgen.mesh.cache import cache_dir
-from synthgen.render.process import WorkerProcess
 
 COPY_VERSION = 1
 

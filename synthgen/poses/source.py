@@ -12,7 +12,7 @@ import numpy as np
 
 from synthgen.config import TRAJECTORIES, RenderConfig
 from synthgen.mesh.load import Mesh
-from synthgen.poses import twin as flight
+from synthgen.poses import twin
 from synthgen.poses.sequence import SequenceSource, replay_configured
 from synthgen.poses.stills import PoseSearch
 from synthgen.render.session import Frame, View
@@ -48,7 +48,7 @@ class PoseSource(Protocol[P]):
 def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     """The job's settings completed by its source (a flight's camera and shot count, a replay's frames)."""
     if config.poses:
-        return flight.configured(config, mesh)
+        return twin.configured(config, mesh)
     if config.trajectory and config.trajectory not in TRAJECTORIES:
         # A pose file or flight log: without --frames, its span's frames at --rate; then plan every sequence
         # now, so that a bad file (a missing topic, times running backwards, a flight off the mesh) is one
@@ -65,7 +65,7 @@ def pose_source(config: RenderConfig, mesh: Mesh, rig: Rig) -> PoseSource[Any]:
     else the random search."""
     source: PoseSource[Any]
     if config.poses:
-        source = flight.FlightSource(config, mesh, rig)
+        source = twin.TwinSource(config, mesh, rig)
     elif config.trajectory:
         source = SequenceSource.for_mesh(config, mesh, rig)
     else:

@@ -214,7 +214,7 @@ def photo_member(path: Path, intr: Intrinsics) -> tuple[str, bytes, np.ndarray]:
     return suffix, buf.tobytes(), decode_png(buf.tobytes())
 
 
-class FlightSource:
+class TwinSource:
     """The ``PoseSource`` of a flight: shot i is sample i, rendered as it is."""
 
     rejected = 0

@@ -1,1 +1,1 @@
-"""Rendering: the host-side client (``session``) and the Blender-side worker script (``worker``)."""
+"""Rendering frames: the host side of a render session (``session``), which drives Blender (``synthgen.blender``)."""

@@ -10,11 +10,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from synthgen.blender.process import WorkerProcess
 from synthgen.camera.model import Intrinsics, blender_camera, blender_matrix_world, camera_shader, y_stretch
 from synthgen.camera.visibility import BACKGROUND_DEPTH
 from synthgen.dataset.codec import linear_to_srgb8, read_exr_channels
 from synthgen.errors import SynthgenError
-from synthgen.render.process import WorkerProcess
 
 RAY_CACHE = 4  # cameras whose pixel rays a session keeps (more than the frames in flight)
 NORMAL_AOV = "synthgen_true_normal"  # the colour AOV the worker writes geometric normals to (world space)

@@ -8,7 +8,7 @@ are then noticed where they really start Blender or train, not guessed from thei
 
 What counts, in any process:
 
-- Blender: a process started on synthgen's render worker (``synthgen/render/worker.py``, the bpy
+- Blender: a process started on synthgen's render worker (``synthgen/blender/worker.py``, the bpy
   wheel's worker of every render session and mesh export) or a ``blender*`` binary; ``import bpy``.
 - Ray: ``ray.init``, a Ray daemon (``gcs_server``, ``raylet``), ``ray start``.
 - training: ``synthgen.train.loop.train`` reaching its training loop.
@@ -36,7 +36,7 @@ LOG_VAR = "SYNTHGEN_TEST_TIER_LOG"
 FORBID, RECORD = "forbid", "record"
 BLENDER, RAY, TRAINING = "starts Blender", "starts Ray", "trains a model"
 
-WORKER_SCRIPT = os.path.join("synthgen", "render", "worker.py")
+WORKER_SCRIPT = os.path.join("synthgen", "blender", "worker.py")
 RAY_DAEMONS = {"gcs_server", "raylet", "plasma_store", "ray"}
 
 
