@@ -42,7 +42,7 @@ LENSES = {
 
 def config_of(lens: Distortion, frames: int, out: Path) -> RenderConfig:
     cam = CameraCalibration(*RIG, "rig", distortion=lens).resized(640, 480)
-    return RenderConfig(mesh=str(DEMO), n=frames, out=str(out), device="cpu", **cam.settings()).resolved()
+    return RenderConfig.of(mesh=str(DEMO), n=frames, out=str(out), device="cpu", **cam.settings()).resolved()
 
 
 def warm_frames(frames: int, tmp: Path) -> dict[str, tuple[float, float]]:

@@ -40,7 +40,7 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     mesh = load_mesh(args.mesh)
-    search = PoseSearch.for_mesh(RenderConfig(mesh=str(args.mesh), n=args.poses, out="-"), mesh)
+    search = PoseSearch.for_mesh(RenderConfig.of(mesh=str(args.mesh), n=args.poses, out="-"), mesh)
     poses = [T_world_from_lidar(search.first(i).T_local_from_cam, T_CAM_FROM_LIDAR) for i in range(args.poses)]
     caster = search.caster
     print(

@@ -99,7 +99,7 @@ def measure(mesh: Path, frames: int, out: Path) -> dict:
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
         t = time.monotonic()
-        render(RenderConfig(n=n, out=str(out / name), **cfg), progress=False)
+        render(RenderConfig.of(n=n, out=str(out / name), **cfg), progress=False)
         host_peaks.append(_hwm_kb("self") / 1024)
         return time.monotonic() - t
 

@@ -39,7 +39,7 @@ def frames(data: Path | None, count: int, scratch: Path) -> list:
         from synthgen.job.run import render
 
         data = scratch / "demo"
-        render(RenderConfig(mesh=str(DEMO), n=count, out=str(data), device="cpu"), progress=False)
+        render(RenderConfig.of(mesh=str(DEMO), n=count, out=str(data), device="cpu"), progress=False)
     return [ds for _, ds in zip(range(count), open_dataset(data).iter_samples())]
 
 

@@ -89,23 +89,22 @@ def main() -> None:
     rows = {}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        demo = RenderConfig(mesh=str(DEMO), n=args.frames, out="-", device="cpu")
+        demo = RenderConfig.of(mesh=str(DEMO), n=args.frames, out="-", device="cpu")
         if "demo" in args.rows or "paper" in args.rows:
             rows["demo"] = compare("demo mesh (39 k), baked, 1 spp", demo, tmp / "demo")
         if "normal" in args.rows:
             rows["normal"] = compare(
                 "demo mesh, baked, --outputs rgb,depth,normal",
-                dataclasses.replace(demo, outputs=("rgb", "depth", "normal")),
+                demo.replace(outputs=("rgb", "depth", "normal")),
                 tmp / "normal",
             )
         if "workers" in args.rows:
             rows["workers"] = compare("demo mesh, baked, 1 spp, --workers 2", demo, tmp / "workers", workers=2)
         if "lit" in args.rows:
-            lit = dataclasses.replace(demo, n=args.lit_frames, shading="lit", samples=16)
+            lit = demo.replace(n=args.lit_frames, shading="lit", samples=16)
             rows["lit"] = compare("demo mesh, lit (sun), 16 spp", lit, tmp / "lit")
         if "lens" in args.rows:
-            rig = dataclasses.replace(
-                demo,
+            rig = demo.replace(
                 fx=600.215,
                 fy=600.915,
                 cx=316.8,
@@ -129,7 +128,7 @@ def main() -> None:
             )
         if "paper" in args.rows:
             floor = embree_floor(tmp / "demo", 20)
-            paper_config = RenderConfig(
+            paper_config = RenderConfig.of(
                 mesh=str(DEMO),
                 n=args.paper_frames,
                 out=str(tmp / "paper"),

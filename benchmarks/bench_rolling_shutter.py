@@ -46,7 +46,7 @@ def main() -> None:
     with ExitStack() as stack:
         runs = []
         for name, (model, coeffs) in CAMERAS.items():
-            config = RenderConfig(
+            config = RenderConfig.of(
                 mesh=str(DEMO),
                 out=str(tmp / name),
                 n=args.frames + 1,
@@ -75,7 +75,7 @@ def main() -> None:
                 if i:
                     rows.setdefault(label, []).append(time.monotonic() - t)
         wall = time.monotonic() - t0
-    intr = intrinsics_of(RenderConfig(mesh=str(DEMO), out=str(tmp / "x"), n=1).resolved())
+    intr = intrinsics_of(RenderConfig.of(mesh=str(DEMO), out=str(tmp / "x"), n=1).resolved())
     table = constant_velocity(np.eye(4), np.array([10.0, 0, 0])).T_ref_from_cam_at(row_times_s(intr.height, 0.03))
     t = time.monotonic()
     source = camera_shader(intr, table)

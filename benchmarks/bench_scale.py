@@ -22,7 +22,7 @@ DEMO = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.obj"
 
 
 def timed(out: Path, n: int, shard_size: int, **kw) -> float:
-    config = RenderConfig(mesh=str(DEMO), n=n, out=str(out), shard_size=shard_size, device="cpu")
+    config = RenderConfig.of(mesh=str(DEMO), n=n, out=str(out), shard_size=shard_size, device="cpu")
     t = time.perf_counter()
     render(config, progress=False, **kw)
     return time.perf_counter() - t

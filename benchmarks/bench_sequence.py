@@ -111,12 +111,12 @@ def configs(
 ) -> dict[str, RenderConfig]:
     """A job of each kind with ``sequences`` x ``frames`` frames."""
     n = sequences * frames
-    base = RenderConfig(mesh=str(mesh), n=n, out=str(out), width=width, height=height, device="cpu", seed=seed)
+    base = RenderConfig.of(mesh=str(mesh), n=n, out=str(out), width=width, height=height, device="cpu", seed=seed)
     seq = dict(trajectory="random", sequences=sequences, frames=frames, rate=20.0)
     return {
         "stills": base,
         "sequence": dataclasses.replace(base, **seq),
-        FLOW: dataclasses.replace(base, **seq, outputs=("rgb", "depth", "flow")),
+        FLOW: base.replace(**seq, outputs=("rgb", "depth", "flow")),
     }
 
 

@@ -107,7 +107,7 @@ def main() -> None:
             from synthgen.job.run import render  # needs bpy
 
             render(
-                RenderConfig(mesh=str(DEMO), n=args.frames, out=str(data), width=640, height=480, seed=0),
+                RenderConfig.of(mesh=str(DEMO), n=args.frames, out=str(data), width=640, height=480, seed=0),
                 progress=False,
             )
         dataset = SampleDataset([open_source(data)], SampleConfig(args.input_size, max_depth=MAX_DEPTH), train=True)

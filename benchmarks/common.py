@@ -67,11 +67,11 @@ def cycles_alone_seconds_per_frame(dataset: Path, config: RenderConfig) -> float
         "height": ds.height,
         "lens_mm": cam.lens_mm,
         "shift": [cam.shift_x, cam.shift_y],
-        "shading": config.shading,
-        "samples": config.samples,
+        "shading": config.render.shading,
+        "samples": config.render.samples,
         "camera_matrices": matrices,
         "camera_shader": None if intr.is_pinhole else camera_shader(intr),
-        "normals": "normal" in config.outputs,
+        "normals": "normal" in config.output.outputs,
         "suns": [sun_direction(m["sun_elevation_deg"], m["sun_azimuth_deg"]) for m in metas],
     }
     with tempfile.TemporaryDirectory() as tmp:

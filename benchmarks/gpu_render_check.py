@@ -52,7 +52,7 @@ def run(out: Path, device: str, frames: int, width: int, lens: bool) -> float:
         if lens
         else {}
     )
-    config = RenderConfig(
+    config = RenderConfig.of(
         mesh=str(DEMO),
         n=frames,
         out=str(out),

@@ -35,7 +35,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        config = RenderConfig(
+        config = RenderConfig.of(
             mesh=str(DEMO), n=1, out=str(Path(tmp) / "ds"), seed=args.seed, lidar=args.preset, altitude=(8.0, 25.0)
         )
         render(config, progress=False)

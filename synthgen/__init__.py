@@ -3,7 +3,7 @@
 Python API::
 
     from synthgen import RenderConfig, render
-    summary = render(RenderConfig(mesh="meshes/demo_site.obj", n=100, out="out/demo"))
+    summary = render(RenderConfig.of(mesh="meshes/demo_site.obj", n=100, out="out/demo"))
 
 The names below are imported on first use (PEP 562), so ``import synthgen`` and the CLI's start-up
 do not pay for trimesh, Blender's launcher or the readers until a command needs them.

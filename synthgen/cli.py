@@ -350,10 +350,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
     """Settings in rising precedence: defaults, --config, --camera (at the resolution asked), flags."""
     from synthgen.camera.calibration import load_camera
-    from synthgen.config import FIELDS, TUPLE_SETTINGS, load_yaml, parse_outputs
+    from synthgen.config import FLAT, TUPLE_SETTINGS, load_yaml, parse_outputs
 
     settings = load_yaml(args.config) if args.config else {}
-    flags = {name: getattr(args, name) for name in FIELDS if getattr(args, name, None) is not None}
+    flags = {name: getattr(args, name) for name in FLAT if getattr(args, name, None) is not None}
     for name in TUPLE_SETTINGS:
         if name in flags:
             flags[name] = tuple(flags[name])

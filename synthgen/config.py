@@ -7,9 +7,9 @@ manifest is enough to reproduce the dataset and to refuse mixing two different o
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 
@@ -69,18 +69,27 @@ REPLAY_SETTINGS = ("span", "strict")
 PLACEMENT_SETTINGS = ("crs", "crs_offset", "altitude_reference", "altitude_offset")
 
 
-@dataclass(frozen=True)
-class RenderConfig:
-    """Settings of one ``synthgen render`` job. ``None`` intrinsics mean "the paper's camera"."""
+G = TypeVar("G", bound="_Group")
 
-    mesh: str
-    n: int
-    out: str
-    seed: int = 0
-    altitude: tuple[float, float] = (1.0, 51.0)  # metres above the uppermost surface below the camera
-    tilt: float = 22.5  # degrees, bound of each of the two rotations about the camera's x and y axes
-    yaw: float = 180.0  # degrees, bound of the rotation about the camera's optical axis
-    up_axis: str = "z"
+
+class _Group:
+    """A group of settings: a frozen dataclass whose fields are flat settings (their flat key: ``KEYS``, or the
+    field's own name) or groups themselves (fields made by ``group()``)."""
+
+    KEYS: ClassVar[dict[str, str]] = {}  # field -> its flat key (the CLI's, YAML's and the record's), where they differ
+
+
+def group(cls: type[G]) -> G:
+    """A field holding a group of settings, its defaults by default."""
+    return field(default_factory=cls, metadata={"group": cls})
+
+
+@dataclass(frozen=True)
+class CameraConfig(_Group):
+    """The camera: its size, pinhole, lens and effects. ``None`` intrinsics mean "the paper's camera"."""
+
+    KEYS: ClassVar[dict[str, str]] = {"effects": "camera_effects"}
+
     width: int | None = None  # None: 640 x 480, the paper's; with poses, the photos' own size
     height: int | None = None
     fx: float | None = None
@@ -89,27 +98,71 @@ class RenderConfig:
     cy: float | None = None
     distortion_model: str = "none"  # none | radtan | equidistant (see synthgen.camera.model)
     distortion: tuple[float, ...] = ()  # coefficients in the calibration tools' order
+    effects: str | None = None  # a camera effects preset or YAML file (camera.camfx); None: ideal camera
+
+
+@dataclass(frozen=True)
+class RenderingConfig(_Group):
+    """How Cycles renders: samples, shading, the sun, the device."""
+
     samples: int = 1
     shading: str = "baked"
     sun_elevation: float | None = None  # degrees; None draws one per sample (lit shading only)
     sun_azimuth: float | None = None
     device: str = "auto"
+
+
+@dataclass(frozen=True)
+class OutputConfig(_Group):
+    """What a sample holds and how the dataset is cut into shards."""
+
+    outputs: tuple[str, ...] = DEFAULT_OUTPUTS  # rgb and depth, plus normal (surface normals, camera frame), flow
+    # The texture's resolution against the camera's (synthgen.poses.gsd): record texture_gsd_m, pixel_gsd_m and
+    # blur_ratio per sample.
+    texture_gsd: bool = False
     shard_size: int = 250
+
+
+@dataclass(frozen=True)
+class SearchConfig(_Group):
+    """Random still poses (the paper's search): the envelope and the search's budget."""
+
+    altitude: tuple[float, float] = (1.0, 51.0)  # metres above the uppermost surface below the camera
+    tilt: float = 22.5  # degrees, bound of each of the two rotations about the camera's x and y axes
+    yaw: float = 180.0  # degrees, bound of the rotation about the camera's optical axis
     max_attempts: int = 1000  # candidate poses per sample before giving up on the mesh
     precheck: bool = True  # ray-cast candidate poses before rendering (off = the paper's render-and-discard)
-    outputs: tuple[str, ...] = DEFAULT_OUTPUTS  # rgb and depth, plus normal (surface normals, camera frame)
+    max_blur: float | None = None  # rejects candidate poses whose texel-to-pixel ratio is above it
+
+
+@dataclass(frozen=True)
+class TwinConfig(_Group):
+    """A real flight's shots (``--poses``), their photos, and each shot registered to its photo."""
+
     poses: str | None = None  # a real flight's reconstruction: render its shots instead of random poses
     images: str | None = None  # where that flight's photos are (default: where the reconstruction says)
-    # A photo folder's GPS on the mesh (each None: left out of the record): the mesh's CRS and origin
-    # (default: its sidecars), which altitude (absolute: EXIF GPSAltitude; relative: DJI's RelativeAltitude
-    # above the take-off point), and metres added to it.
+    # Each shot's pose registered to its photo (synthgen.camera.refine); --refine-max M DEG bounds it.
+    refine_poses: bool = False
+    refine_max: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class PlacementConfig(_Group):
+    """A photo folder's GPS or a flight log on the mesh (each None: left out of the record): the mesh's CRS and
+    origin (default: its sidecars), which altitude (absolute: EXIF GPSAltitude; relative: DJI's
+    RelativeAltitude above the take-off point), and metres added to it."""
+
     crs: str | None = None
     crs_offset: tuple[float, ...] | None = None
     altitude_reference: str | None = None
     altitude_offset: float | None = None
-    radar: str | None = None  # a radar preset or YAML file: simulated returns stored with every sample
-    radar_extrinsics: tuple[float, ...] | None = None  # T_cam_from_radar, 16 numbers row-major; None: the rig's
-    trajectory: str | None = None  # random | survey | orbit | a TUM / timed CSV file: sequences instead of stills
+
+
+@dataclass(frozen=True)
+class SequenceConfig(_Group):
+    """Sequences instead of stills: the trajectory, how many frames at which rate, and the planners' bounds."""
+
+    trajectory: str | None = None  # random | survey | orbit | a TUM / timed CSV file or flight log
     sequences: int = 1  # with a trajectory: how many, each of ``frames`` frames (n = sequences x frames)
     frames: int = 0
     rate: float = 20.0  # frames per second (the paper's rig records at 20 Hz)
@@ -119,99 +172,188 @@ class RenderConfig:
     flight_height: float = 40.0  # survey and orbit: metres above the site's ground (survey) or the centre (orbit)
     flight_speed: float | None = None  # survey and orbit: m/s (None: 8 for a survey, 5 for an orbit)
     orbit_radius: float = 30.0  # metres
-    imu: float | None = None  # IMU samples per second (<key>.imu.npy); None: no IMU
-    imu_extrinsics: tuple[float, ...] | None = None  # T_cam_from_imu, 16 numbers row-major; None: identity
-    imu_noise: str | None = None  # Kalibr imu.yaml: white noise and bias random walks
-    camera_effects: str | None = None  # a camera effects preset or YAML file (camera.camfx); None: ideal camera
-    # A flight log as the trajectory (PX4 ULog, ROS 1/2 bag, MCAP): see docs/replay.md
+
+
+@dataclass(frozen=True)
+class LogConfig(_Group):
+    """A flight log or pose file as the trajectory (PX4 ULog, ROS 1/2 bag, MCAP; see docs/replay.md)."""
+
     topic: str | None = None  # the bag's pose topic (PoseStamped, Odometry, TFMessage)
     frame: str | None = None  # with a tf topic: the child frame to follow
     imu_topic: str | None = None  # the bag's sensor_msgs/Imu topic
     anchor: tuple[float, ...] | None = None  # X Y [H]: the log's start at (X, Y), H above the surface
     camera_mount: tuple[float, ...] | None = None  # roll pitch yaw deg, or T_body_from_cam (16); None: nadir
     at: str | None = None  # rate (default: frames at --rate) | captures (the camera's logged instants)
-    # A replay (--trajectory FILE): the window of the file's time to render (T0, T1 in its own clock; None: with
-    # --frames, from its first pose; without, its airborne span), and whether a frame that sees past the
-    # mesh refuses the job (strict) or is rendered with depth 0 there (the default: a replay is a record).
+    # The window of the file's time to render (T0, T1 in its own clock; None: with --frames, from its first
+    # pose; without, its airborne span), and whether a frame that sees past the mesh refuses the job (strict)
+    # or is rendered with depth 0 there (the default: a replay is a record).
     span: tuple[float, ...] | None = None
     strict: bool = False
-    lidar: str | None = None  # a LiDAR preset, Ouster metadata .json or model .yaml: a scan stored with every sample
-    lidar_extrinsics: tuple[float, ...] | None = None  # T_cam_from_lidar, 16 numbers row-major; None: the default mount
-    # The texture's resolution against the camera's (synthgen.poses.gsd): record texture_gsd_m, pixel_gsd_m and
-    # blur_ratio per sample; --max-blur R also rejects candidate poses whose ratio is above R.
-    texture_gsd: bool = False
-    max_blur: float | None = None
-    # Twins: each shot's pose registered to its photo (synthgen.camera.refine); --refine-max M DEG bounds it.
-    refine_poses: bool = False
-    refine_max: tuple[float, float] | None = None
-    # Sensors declared outside the package, by import path (MODULE:CLASS, synthgen.sensors.plugins); left out
-    # of the record while none is given.
-    sensors: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RadarConfig(_Group):
+    """A simulated radar: its model (a preset or YAML file) and T_cam_from_radar (16 numbers row-major)."""
+
+    KEYS: ClassVar[dict[str, str]] = {"model": "radar", "extrinsics": "radar_extrinsics"}
+
+    model: str | None = None  # None: no radar
+    extrinsics: tuple[float, ...] | None = None  # None: the rig's default mount
+
+
+@dataclass(frozen=True)
+class LidarConfig(_Group):
+    """A simulated LiDAR: a preset, Ouster metadata .json or model .yaml, and T_cam_from_lidar."""
+
+    KEYS: ClassVar[dict[str, str]] = {"model": "lidar", "extrinsics": "lidar_extrinsics"}
+
+    model: str | None = None  # None: no LiDAR
+    extrinsics: tuple[float, ...] | None = None  # None: the default mount
+
+
+@dataclass(frozen=True)
+class ImuConfig(_Group):
+    """An IMU (sequences): its rate, T_cam_from_imu and a Kalibr imu.yaml of its noise."""
+
+    KEYS: ClassVar[dict[str, str]] = {"rate_hz": "imu", "extrinsics": "imu_extrinsics", "noise": "imu_noise"}
+
+    rate_hz: float | None = None  # samples per second (<key>.imu.npy); None: no IMU
+    extrinsics: tuple[float, ...] | None = None  # None: identity
+    noise: str | None = None  # white noise and bias random walks
+
+
+@dataclass(frozen=True)
+class SensorsConfig(_Group):
+    """The rig's sensors beside the camera: synthgen's own, and those declared outside the package."""
+
+    KEYS: ClassVar[dict[str, str]] = {"plugins": "sensors"}
+
+    radar: RadarConfig = group(RadarConfig)
+    lidar: LidarConfig = group(LidarConfig)
+    imu: ImuConfig = group(ImuConfig)
+    # By import path (MODULE:CLASS, synthgen.sensors.plugins); left out of the record while none is given.
+    plugins: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RenderConfig(_Group):
+    """Settings of one ``synthgen render`` job, in groups. ``RenderConfig.of(mesh=..., n=100, out=...)`` builds one
+    from flat settings (the names of the CLI's flags, of a ``--config`` YAML and of the recorded settings);
+    ``config.replace(width=320)`` changes some of them."""
+
+    mesh: str
+    n: int
+    out: str
+    seed: int = 0
+    up_axis: str = "z"
+    camera: CameraConfig = group(CameraConfig)
+    render: RenderingConfig = group(RenderingConfig)
+    output: OutputConfig = group(OutputConfig)
+    search: SearchConfig = group(SearchConfig)
+    twin: TwinConfig = group(TwinConfig)
+    placement: PlacementConfig = group(PlacementConfig)
+    sequence: SequenceConfig = group(SequenceConfig)
+    log: LogConfig = group(LogConfig)
+    sensors: SensorsConfig = group(SensorsConfig)
+
+    @classmethod
+    def of(cls, **settings: Any) -> RenderConfig:
+        """From flat settings (``width=320, radar="awr1843"``); TypeError for a name that is no setting."""
+        unknown = sorted(set(settings) - set(FLAT))
+        if unknown:
+            raise TypeError(f"unexpected setting(s) {', '.join(map(repr, unknown))}")
+        missing = [name for name in ("mesh", "n", "out") if name not in settings]
+        if missing:
+            raise TypeError(f"missing required setting(s) {', '.join(map(repr, missing))}")
+        return _build(cls, settings)
+
+    def flat(self) -> dict[str, Any]:
+        """The settings by their flat names, values as held (tuples)."""
+        out: dict[str, Any] = {}
+        for key, path in FLAT.items():
+            value: Any = self
+            for name in path:
+                value = getattr(value, name)
+            out[key] = value
+        return out
+
+    def get(self, key: str) -> Any:
+        """One setting by its flat name."""
+        value: Any = self
+        for name in FLAT[key]:
+            value = getattr(value, name)
+        return value
+
+    def replace(self, **changes: Any) -> RenderConfig:
+        """The same settings with some changed, by their flat names."""
+        unknown = sorted(set(changes) - set(FLAT))
+        if unknown:
+            raise TypeError(f"unexpected setting(s) {', '.join(map(repr, unknown))}")
+        return _build(RenderConfig, {**self.flat(), **changes})
 
     def resolved(self) -> RenderConfig:
         """The same settings with the camera's defaults filled in (what the manifest records)."""
-        w, h = self.width or DEFAULT_SIZE[0], self.height or DEFAULT_SIZE[1]
+        w, h = self.camera.width or DEFAULT_SIZE[0], self.camera.height or DEFAULT_SIZE[1]
         # The paper's lens across the image width; square pixels, so other aspect ratios keep its
         # horizontal field of view (at 640 x 480 fx = fy = 533.84 px, matching its 4:3 sensor).
-        fx = float(self.fx if self.fx is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[0] * w)
-        return dataclasses.replace(
-            self,
+        fx = float(self.camera.fx if self.camera.fx is not None else PAPER_FOCAL_MM / PAPER_SENSOR_MM[0] * w)
+        return self.replace(
             width=w,
             height=h,
-            altitude=(float(self.altitude[0]), float(self.altitude[1])),
-            distortion=tuple(float(c) for c in self.distortion),
-            outputs=tuple(name for name in OUTPUTS if name in self.outputs),  # one order: one dataset
+            altitude=(float(self.search.altitude[0]), float(self.search.altitude[1])),
+            distortion=tuple(float(c) for c in self.camera.distortion),
+            outputs=tuple(name for name in OUTPUTS if name in self.output.outputs),  # one order: one dataset
             fx=fx,
-            fy=float(self.fy if self.fy is not None else fx),
-            cx=float(self.cx if self.cx is not None else (w - 1) / 2.0),
-            cy=float(self.cy if self.cy is not None else (h - 1) / 2.0),
+            fy=float(self.camera.fy if self.camera.fy is not None else fx),
+            cx=float(self.camera.cx if self.camera.cx is not None else (w - 1) / 2.0),
+            cy=float(self.camera.cy if self.camera.cy is not None else (h - 1) / 2.0),
             # A shard holds whole sequences: its size rounded up to a multiple of the frames.
             shard_size=(
-                -(-self.shard_size // self.frames) * self.frames
-                if self.trajectory and self.frames > 0
-                else self.shard_size
+                -(-self.output.shard_size // self.sequence.frames) * self.sequence.frames
+                if self.sequence.trajectory and self.sequence.frames > 0
+                else self.output.shard_size
             ),
         )
 
     def validate(self) -> None:
         """Raise SynthgenError naming the first bad setting."""
-        if self.n <= 0 and not (self.poses and self.n == 0):  # 0 with poses: every shot
+        if self.n <= 0 and not (self.twin.poses and self.n == 0):  # 0 with poses: every shot
             raise SynthgenError(f"--n must be a positive number of samples, got {self.n}")
-        lo, hi = self.altitude
+        lo, hi = self.search.altitude
         if not (0 < lo <= hi):
             raise SynthgenError(f"--altitude MIN MAX must satisfy 0 < MIN <= MAX, got {lo:g} {hi:g}")
-        if not (0 <= self.tilt < 90):
-            raise SynthgenError(f"--tilt must be in [0, 90) degrees, got {self.tilt:g}")
-        if not (0 <= self.yaw <= 180):
-            raise SynthgenError(f"--yaw must be in [0, 180] degrees, got {self.yaw:g}")
+        if not (0 <= self.search.tilt < 90):
+            raise SynthgenError(f"--tilt must be in [0, 90) degrees, got {self.search.tilt:g}")
+        if not (0 <= self.search.yaw <= 180):
+            raise SynthgenError(f"--yaw must be in [0, 180] degrees, got {self.search.yaw:g}")
         if self.up_axis not in UP_AXES:
             raise SynthgenError(f"--up-axis must be one of {', '.join(UP_AXES)}, got {self.up_axis!r}")
-        if any(v is not None and v <= 0 for v in (self.width, self.height)):
-            w, h = (d if v is None else v for v, d in zip((self.width, self.height), DEFAULT_SIZE))
+        if any(v is not None and v <= 0 for v in (self.camera.width, self.camera.height)):
+            w, h = (d if v is None else v for v, d in zip((self.camera.width, self.camera.height), DEFAULT_SIZE))
             raise SynthgenError(f"--width and --height must be positive, got {w}x{h}")
         for name in ("fx", "fy"):
-            value = getattr(self, name)
+            value = self.get(name)
             if value is not None and not value > 0:
                 raise SynthgenError(f"--{name} must be positive, got {value:g}")
         if not (
-            isinstance(self.distortion, (tuple, list))
-            and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in self.distortion)
+            isinstance(self.camera.distortion, (tuple, list))
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in self.camera.distortion)
         ):
-            raise SynthgenError(f"--distortion must be a list of numbers, got {self.distortion!r}")
-        _check_outputs(self.outputs)
+            raise SynthgenError(f"--distortion must be a list of numbers, got {self.camera.distortion!r}")
+        _check_outputs(self.output.outputs)
         intrinsics_of(self)  # the lens: coefficient count, and no fold inside the image
-        if self.samples < 1:
-            raise SynthgenError(f"--samples must be at least 1, got {self.samples}")
-        if self.shading not in SHADINGS:
-            raise SynthgenError(f"--shading must be one of {', '.join(SHADINGS)}, got {self.shading!r}")
-        if self.device not in DEVICES:
-            raise SynthgenError(f"--device must be one of {', '.join(DEVICES)}, got {self.device!r}")
-        if self.shard_size < 1:
-            raise SynthgenError(f"--shard-size must be at least 1, got {self.shard_size}")
-        if self.max_attempts < 1:
-            raise SynthgenError(f"max_attempts must be at least 1, got {self.max_attempts}")
-        if self.sun_elevation is not None and not (0 < self.sun_elevation <= 90):
-            raise SynthgenError(f"sun_elevation must be in (0, 90] degrees, got {self.sun_elevation:g}")
+        if self.render.samples < 1:
+            raise SynthgenError(f"--samples must be at least 1, got {self.render.samples}")
+        if self.render.shading not in SHADINGS:
+            raise SynthgenError(f"--shading must be one of {', '.join(SHADINGS)}, got {self.render.shading!r}")
+        if self.render.device not in DEVICES:
+            raise SynthgenError(f"--device must be one of {', '.join(DEVICES)}, got {self.render.device!r}")
+        if self.output.shard_size < 1:
+            raise SynthgenError(f"--shard-size must be at least 1, got {self.output.shard_size}")
+        if self.search.max_attempts < 1:
+            raise SynthgenError(f"max_attempts must be at least 1, got {self.search.max_attempts}")
+        if self.render.sun_elevation is not None and not (0 < self.render.sun_elevation <= 90):
+            raise SynthgenError(f"sun_elevation must be in (0, 90] degrees, got {self.render.sun_elevation:g}")
         radar_of(self)  # the model's file and the extrinsics
         self._validate_rolling_shutter(effects_of(self))
         self._validate_placement()
@@ -219,32 +361,35 @@ class RenderConfig:
         self._validate_blur()
         self._validate_sequence()
         self._validate_sensors()
-        if self.refinement() is not None and not self.poses:
+        if self.refinement() is not None and not self.twin.poses:
             raise SynthgenError(
                 "--refine-poses registers a twin's shots to their photos: it needs --poses (a flight with photos)"
             )
 
     def _validate_sensors(self) -> None:
         """--sensor MODULE:CLASS: each importable and a sensor, none given twice, keys apart."""
-        if not (isinstance(self.sensors, (tuple, list)) and all(isinstance(s, str) for s in self.sensors)):
-            raise SynthgenError(f"--sensor takes MODULE:CLASS import paths, got {self.sensors!r}")
-        if not self.sensors:
+        if not (
+            isinstance(self.sensors.plugins, (tuple, list)) and all(isinstance(s, str) for s in self.sensors.plugins)
+        ):
+            raise SynthgenError(f"--sensor takes MODULE:CLASS import paths, got {self.sensors.plugins!r}")
+        if not self.sensors.plugins:
             return
         from synthgen.sensors.plugins import load_sensor  # the channel table (OpenCV): only for a job that has one
 
         keys: dict[str, str] = {}
-        for spec in self.sensors:
+        for spec in self.sensors.plugins:
             key = load_sensor(spec).key
             if key in keys:
                 raise SynthgenError(f"--sensor {spec}: its key {key!r} is {keys[key]}'s too")
             keys[key] = spec
 
     def _validate_blur(self) -> None:
-        if self.max_blur is not None and not (self.max_blur > 0 and np.isfinite(self.max_blur)):
+        max_blur = self.search.max_blur
+        if max_blur is not None and not (max_blur > 0 and np.isfinite(max_blur)):
             raise SynthgenError(
-                f"--max-blur must be a positive ratio of texel to pixel footprint (e.g. 1), got {self.max_blur:g}"
+                f"--max-blur must be a positive ratio of texel to pixel footprint (e.g. 1), got {max_blur:g}"
             )
-        if self.max_blur is not None and (self.poses or self.trajectory):
+        if max_blur is not None and (self.twin.poses or self.sequence.trajectory):
             raise SynthgenError(
                 "--max-blur rejects random still poses; a flight's or a sequence's poses are not drawn: use "
                 "--texture-gsd to record the ratio"
@@ -254,12 +399,12 @@ class RenderConfig:
         """What reads a frame's depth as one pose's refuses a rolling shutter (each row from its own pose)."""
         if effects is None or effects.readout_time_s is None:
             return
-        if "flow" in self.outputs:
+        if "flow" in self.output.outputs:
             raise SynthgenError(
                 f"--outputs flow assumes one camera pose per frame, but camera effects {effects.name} have a rolling "
                 "shutter (readout_time_s): leave flow out or the readout"
             )
-        if self.radar is not None:
+        if self.sensors.radar.model is not None:
             raise SynthgenError(
                 f"--radar reads each frame's depth as seen from one pose, but camera effects {effects.name} have a "
                 "rolling shutter (readout_time_s): leave the radar out or the readout"
@@ -267,67 +412,74 @@ class RenderConfig:
 
     def _validate_placement(self) -> None:
         """A photo folder's placement settings: only with --poses, each well-formed."""
-        given = [f"--{k.replace('_', '-')}" for k in PLACEMENT_SETTINGS if getattr(self, k) is not None]
-        log = self.trajectory is not None and self.trajectory not in TRAJECTORIES  # a flight log's placement
-        if given and not self.poses and not log:
+        given = [f"--{k.replace('_', '-')}" for k in PLACEMENT_SETTINGS if self.get(k) is not None]
+        log = (
+            self.sequence.trajectory is not None and self.sequence.trajectory not in TRAJECTORIES
+        )  # a flight log's placement
+        if given and not self.twin.poses and not log:
             raise SynthgenError(
                 f"{', '.join(given)} place a photo folder's GPS positions or a flight log: give --poses PHOTO_DIR "
                 "or --trajectory FILE"
             )
-        if log and self.altitude_reference is not None:
+        if log and self.placement.altitude_reference is not None:
             raise SynthgenError("--altitude-reference is for photo folders: a flight log's heights are its own")
-        if self.altitude_reference is not None and self.altitude_reference not in ALTITUDE_REFERENCES:
-            raise SynthgenError(
-                f"--altitude-reference must be one of {', '.join(ALTITUDE_REFERENCES)}, got {self.altitude_reference!r}"
-            )
-        if self.altitude_offset is not None and not np.isfinite(self.altitude_offset):
-            raise SynthgenError(f"--altitude-offset must be a number of metres, got {self.altitude_offset}")
-        if self.crs_offset is not None and not (
-            2 <= len(self.crs_offset) <= 3 and np.isfinite(np.asarray(self.crs_offset, dtype=float)).all()
+        if (
+            self.placement.altitude_reference is not None
+            and self.placement.altitude_reference not in ALTITUDE_REFERENCES
         ):
-            raise SynthgenError(f"--crs-offset takes E N [H] in metres, got {list(self.crs_offset)}")
+            raise SynthgenError(
+                f"--altitude-reference must be one of {', '.join(ALTITUDE_REFERENCES)}, got "
+                f"{self.placement.altitude_reference!r}"
+            )
+        if self.placement.altitude_offset is not None and not np.isfinite(self.placement.altitude_offset):
+            raise SynthgenError(f"--altitude-offset must be a number of metres, got {self.placement.altitude_offset}")
+        if self.placement.crs_offset is not None and not (
+            2 <= len(self.placement.crs_offset) <= 3
+            and np.isfinite(np.asarray(self.placement.crs_offset, dtype=float)).all()
+        ):
+            raise SynthgenError(f"--crs-offset takes E N [H] in metres, got {list(self.placement.crs_offset)}")
 
     def _validate_sequence(self) -> None:
         """A sequence's settings, or none of them without a trajectory: one line for the first bad one."""
-        if self.trajectory is None:
-            if "flow" in self.outputs:
+        if self.sequence.trajectory is None:
+            if "flow" in self.output.outputs:
                 raise SynthgenError(
                     "--outputs flow needs a sequence: give --trajectory KIND --frames K (flow goes "
                     "from each frame to the next of its sequence)"
                 )
             asked = [
-                f"--{k.replace('_', '-')}"
-                for k in ("imu", "imu_extrinsics", "imu_noise")
-                if getattr(self, k) is not None
+                f"--{k.replace('_', '-')}" for k in ("imu", "imu_extrinsics", "imu_noise") if self.get(k) is not None
             ]
             if asked:
                 raise SynthgenError(f"{', '.join(asked)} needs a sequence: give --trajectory KIND --frames K")
             self._validate_replay()
             return
-        if self.poses:
+        if self.twin.poses:
             raise SynthgenError("--trajectory and --poses are two pose sources: give one")
-        if self.trajectory not in TRAJECTORIES and not Path(self.trajectory).exists():
+        if self.sequence.trajectory not in TRAJECTORIES and not Path(self.sequence.trajectory).exists():
             raise SynthgenError(
                 f"--trajectory must be one of {', '.join(TRAJECTORIES)}, a TUM / timed poses CSV file or a "
-                f"flight log (ULog, ROS bag, MCAP), got {self.trajectory!r} (no such file)"
+                f"flight log (ULog, ROS bag, MCAP), got {self.sequence.trajectory!r} (no such file)"
             )
         self._validate_log()
         self._validate_replay()
-        if self.sequences < 1:
-            raise SynthgenError(f"--sequences must be at least 1, got {self.sequences}")
-        replay = self.trajectory not in TRAJECTORIES
-        if self.frames < 2 and not (replay and self.frames == 0):  # a replay without --frames: its span's
-            raise SynthgenError(f"--frames must be at least 2 frames per sequence, got {self.frames}")
-        if self.frames and self.n != self.sequences * self.frames:
+        if self.sequence.sequences < 1:
+            raise SynthgenError(f"--sequences must be at least 1, got {self.sequence.sequences}")
+        replay = self.sequence.trajectory not in TRAJECTORIES
+        if self.sequence.frames < 2 and not (
+            replay and self.sequence.frames == 0
+        ):  # a replay without --frames: its span's
+            raise SynthgenError(f"--frames must be at least 2 frames per sequence, got {self.sequence.frames}")
+        if self.sequence.frames and self.n != self.sequence.sequences * self.sequence.frames:
             raise SynthgenError(
-                f"n = {self.n}, but a sequence job renders sequences x frames = {self.sequences} x {self.frames} "
-                f"= {self.sequences * self.frames} samples"
+                f"n = {self.n}, but a sequence job renders sequences x frames = {self.sequence.sequences} x "
+                f"{self.sequence.frames} = {self.sequence.sequences * self.sequence.frames} samples"
             )
-        if not (self.rate > 0 and np.isfinite(self.rate)):
-            raise SynthgenError(f"--rate must be a positive number of frames per second, got {self.rate:g}")
+        if not (self.sequence.rate > 0 and np.isfinite(self.sequence.rate)):
+            raise SynthgenError(f"--rate must be a positive number of frames per second, got {self.sequence.rate:g}")
         effects = effects_of(self)
         if effects is not None:  # a rolling shutter's readout and the exposure fit in the frame interval
-            effects.check_frame_interval(1.0 / self.rate, f"--rate {self.rate:g}")
+            effects.check_frame_interval(1.0 / self.sequence.rate, f"--rate {self.sequence.rate:g}")
             if effects.speed_mps is not None:
                 raise SynthgenError(
                     f"camera effects {effects.name}: speed_mps is a still's speed; a sequence's frames move "
@@ -340,66 +492,70 @@ class RenderConfig:
             ("flight_height", "m"),
             ("orbit_radius", "m"),
         ):
-            value = getattr(self, name)
+            value = self.get(name)
             if not (value > 0 and np.isfinite(value)):
                 raise SynthgenError(f"--{name.replace('_', '-')} must be positive ({unit}), got {value:g}")
-        if self.flight_speed is not None and not self.flight_speed > 0:
-            raise SynthgenError(f"--flight-speed must be positive (m/s), got {self.flight_speed:g}")
-        if self.imu is not None and not (self.imu > 0 and np.isfinite(self.imu)):
-            raise SynthgenError(f"--imu must be a positive rate (samples per second), got {self.imu:g}")
-        if self.imu is None and (self.imu_extrinsics is not None or self.imu_noise is not None):
+        if self.sequence.flight_speed is not None and not self.sequence.flight_speed > 0:
+            raise SynthgenError(f"--flight-speed must be positive (m/s), got {self.sequence.flight_speed:g}")
+        if self.sensors.imu.rate_hz is not None and not (
+            self.sensors.imu.rate_hz > 0 and np.isfinite(self.sensors.imu.rate_hz)
+        ):
+            raise SynthgenError(f"--imu must be a positive rate (samples per second), got {self.sensors.imu.rate_hz:g}")
+        if self.sensors.imu.rate_hz is None and (
+            self.sensors.imu.extrinsics is not None or self.sensors.imu.noise is not None
+        ):
             raise SynthgenError("--imu-extrinsics and --imu-noise need --imu HZ")
-        if self.imu is not None:  # its mount and its noise file, read before the output folder is made
+        if self.sensors.imu.rate_hz is not None:  # its mount and its noise file, read before the output folder is made
             from synthgen.sensors.imu import ImuSettings  # scipy's splines: imported only for a job with an IMU
 
-            ImuSettings.of(self.imu, self.imu_extrinsics, self.imu_noise)
+            ImuSettings.of(self.sensors.imu.rate_hz, self.sensors.imu.extrinsics, self.sensors.imu.noise)
 
     def _validate_replay(self) -> None:
         """--span and --strict: for a replay only, the span two times in order."""
-        given = [f"--{k}" for k in REPLAY_SETTINGS if getattr(self, k) not in (None, False)]
-        if given and self.trajectory is None:
+        given = [f"--{k}" for k in REPLAY_SETTINGS if self.get(k) not in (None, False)]
+        if given and self.sequence.trajectory is None:
             raise SynthgenError(
                 f"{', '.join(given)}: for a replay, given as --trajectory FILE (a flight log or pose file)"
             )
-        if given and self.trajectory in TRAJECTORIES:
+        if given and self.sequence.trajectory in TRAJECTORIES:
             raise SynthgenError(
-                f"{', '.join(given)}: for a replay (--trajectory FILE); a planned flight ({self.trajectory}) "
+                f"{', '.join(given)}: for a replay (--trajectory FILE); a planned flight ({self.sequence.trajectory}) "
                 "keeps every frame inside the mesh"
             )
-        if self.span is not None and not (
-            isinstance(self.span, (tuple, list))
-            and len(self.span) == 2
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in self.span)
-            and np.isfinite(np.asarray(self.span, dtype=float)).all()
-            and self.span[0] < self.span[1]
+        if self.log.span is not None and not (
+            isinstance(self.log.span, (tuple, list))
+            and len(self.log.span) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in self.log.span)
+            and np.isfinite(np.asarray(self.log.span, dtype=float)).all()
+            and self.log.span[0] < self.log.span[1]
         ):
             raise SynthgenError(
-                f"--span takes T0 T1, two times of the log's clock in seconds with T0 < T1, got {self.span!r}"
+                f"--span takes T0 T1, two times of the log's clock in seconds with T0 < T1, got {self.log.span!r}"
             )
-        if not isinstance(self.strict, bool):
-            raise SynthgenError(f"strict must be true or false, got {self.strict!r}")
+        if not isinstance(self.log.strict, bool):
+            raise SynthgenError(f"strict must be true or false, got {self.log.strict!r}")
 
     def _validate_log(self) -> None:
-        given = [f"--{k.replace('_', '-')}" for k in LOG_SETTINGS if getattr(self, k) is not None]
-        if given and self.trajectory in TRAJECTORIES:
+        given = [f"--{k.replace('_', '-')}" for k in LOG_SETTINGS if self.get(k) is not None]
+        if given and self.sequence.trajectory in TRAJECTORIES:
             raise SynthgenError(f"{', '.join(given)}: for a flight log given as --trajectory FILE")
-        if self.anchor is not None and len(self.anchor) not in (2, 3):
-            raise SynthgenError(f"--anchor takes X Y or X Y H, got {len(self.anchor)} numbers")
-        if self.camera_mount is not None and len(self.camera_mount) not in (3, 16):
+        if self.log.anchor is not None and len(self.log.anchor) not in (2, 3):
+            raise SynthgenError(f"--anchor takes X Y or X Y H, got {len(self.log.anchor)} numbers")
+        if self.log.camera_mount is not None and len(self.log.camera_mount) not in (3, 16):
             raise SynthgenError(
                 f"--camera-mount takes 3 numbers (roll pitch yaw, deg) or 16 (T_body_from_cam), got "
-                f"{len(self.camera_mount)}"
+                f"{len(self.log.camera_mount)}"
             )
-        if self.at is not None and self.at not in AT_CHOICES:
-            raise SynthgenError(f"--at must be one of {', '.join(AT_CHOICES)}, got {self.at!r}")
+        if self.log.at is not None and self.log.at not in AT_CHOICES:
+            raise SynthgenError(f"--at must be one of {', '.join(AT_CHOICES)}, got {self.log.at!r}")
 
     def refinement(self) -> RefineSettings | None:
         """--refine-poses's settings, checked (None: off)."""
-        if not self.refine_poses and self.refine_max is None:
+        if not self.twin.refine_poses and self.twin.refine_max is None:
             return None
         from synthgen.camera.refine import RefineSettings  # OpenCV's features: imported only for a job that refines
 
-        return RefineSettings.of(self.refine_poses, self.refine_max)
+        return RefineSettings.of(self.twin.refine_poses, self.twin.refine_max)
 
     def rig(self) -> Rig:
         """The job's camera effects and sensors (``synthgen.sensors.rig``), checked: synthgen's own that the
@@ -411,27 +567,16 @@ class RenderConfig:
             None if radar is None else SimulatedRadar(radar[0], radar[1], self.seed),
             None if lidar is None else SimulatedLidar(lidar[0], lidar[1], self.seed),
         ]
-        if self.sensors:
+        if self.sensors.plugins:
             from synthgen.sensors.plugins import load_sensor
 
-            own += [load_sensor(spec).of(self) for spec in self.sensors]
+            own += [load_sensor(spec).of(self) for spec in self.sensors.plugins]
         camera = None if effects is None else SimulatedCamera(effects, self.seed)
         return Rig(camera, tuple(s for s in own if s is not None))
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        for key in ("anchor", "camera_mount", "span"):
-            d[key] = None if d[key] is None else list(d[key])
-        d["altitude"] = list(self.altitude)
-        d["distortion"] = list(self.distortion)
-        d["outputs"] = list(self.outputs)
-        d["radar_extrinsics"] = None if self.radar_extrinsics is None else list(self.radar_extrinsics)
-        d["imu_extrinsics"] = None if self.imu_extrinsics is None else list(self.imu_extrinsics)
-        d["crs_offset"] = None if self.crs_offset is None else list(self.crs_offset)
-        d["lidar_extrinsics"] = None if self.lidar_extrinsics is None else list(self.lidar_extrinsics)
-        d["refine_max"] = None if self.refine_max is None else list(self.refine_max)
-        d["sensors"] = list(self.sensors)
-        return d
+        """The settings by their flat names, as JSON holds them (lists for tuples)."""
+        return {key: list(value) if isinstance(value, tuple) else value for key, value in self.flat().items()}
 
     def dataset_settings(self) -> dict[str, Any]:
         """The settings that decide the dataset's content (not where it goes or what renders it).
@@ -442,15 +587,15 @@ class RenderConfig:
         resolved = self.resolved()
         d = resolved.to_dict()
         dropped = ["out", "device", "mesh"]
-        if self.distortion_model == "none":
+        if self.camera.distortion_model == "none":
             dropped += ["distortion_model", "distortion"]
-        if resolved.outputs == DEFAULT_OUTPUTS:
+        if resolved.output.outputs == DEFAULT_OUTPUTS:
             dropped.append("outputs")
         for key in dropped:
             d.pop(key)
-        for key in SEARCH_SETTINGS if self.poses else ("poses", "images"):
+        for key in SEARCH_SETTINGS if self.twin.poses else ("poses", "images"):
             d.pop(key)
-        for key in SEQUENCE_SETTINGS if self.trajectory is None else ("yaw",):  # a flight takes any heading
+        for key in SEQUENCE_SETTINGS if self.sequence.trajectory is None else ("yaw",):  # a flight takes any heading
             d.pop(key)
         for key in (*PLACEMENT_SETTINGS, *LOG_SETTINGS, "max_blur", "span"):
             if d.get(key) is None:
@@ -487,7 +632,33 @@ class RenderConfig:
         return d
 
 
-FIELDS = {f.name: f for f in dataclasses.fields(RenderConfig)}
+def _paths(cls: type[_Group], path: tuple[str, ...] = ()) -> dict[str, tuple[str, ...]]:
+    """Each flat setting of a group -> its path of field names."""
+    out: dict[str, tuple[str, ...]] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        inner = f.metadata.get("group")
+        if inner is not None:
+            out.update(_paths(inner, (*path, f.name)))
+        else:
+            out[cls.KEYS.get(f.name, f.name)] = (*path, f.name)
+    return out
+
+
+def _build(cls: type[G], settings: dict[str, Any]) -> G:
+    """A group from flat settings: those it holds, its defaults for the rest."""
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        inner = f.metadata.get("group")
+        key = cls.KEYS.get(f.name, f.name)
+        if inner is not None:
+            kwargs[f.name] = _build(inner, settings)
+        elif key in settings:
+            kwargs[f.name] = settings[key]
+    return cls(**kwargs)
+
+
+# Every setting's flat name (the CLI's flags, a --config YAML's keys, the recorded settings) -> its path.
+FLAT: dict[str, tuple[str, ...]] = _paths(RenderConfig)
 # Settings that a YAML file gives as lists and RenderConfig holds as tuples.
 TUPLE_SETTINGS = (
     "altitude",
@@ -539,34 +710,40 @@ def checked(config: RenderConfig) -> RenderConfig:
 
 def radar_of(config: RenderConfig) -> tuple[RadarModel, np.ndarray] | None:
     """The radar model and T_cam_from_radar a job simulates with (None: no radar), checked."""
-    if config.radar is None:
-        if config.radar_extrinsics is not None:
+    if config.sensors.radar.model is None:
+        if config.sensors.radar.extrinsics is not None:
             raise SynthgenError("--radar-extrinsics needs --radar PRESET|FILE.yaml")
         return None
-    return load_model(config.radar), radar.MOUNT.T_cam_from_sensor(config.radar_extrinsics)
+    return load_model(config.sensors.radar.model), radar.MOUNT.T_cam_from_sensor(config.sensors.radar.extrinsics)
 
 
 def effects_of(config: RenderConfig) -> CameraEffects | None:
     """The camera effects a job applies to its RGB (None: the ideal camera, bytes as rendered), checked."""
-    return None if config.camera_effects is None else load_effects(config.camera_effects)
+    return None if config.camera.effects is None else load_effects(config.camera.effects)
 
 
 def lidar_of(config: RenderConfig) -> tuple[LidarModel, np.ndarray] | None:
     """The LiDAR model and T_cam_from_lidar a job scans with (None: no LiDAR), checked."""
-    if config.lidar is None:
-        if config.lidar_extrinsics is not None:
+    if config.sensors.lidar.model is None:
+        if config.sensors.lidar.extrinsics is not None:
             raise SynthgenError("--lidar-extrinsics needs --lidar PRESET|FILE")
         return None
-    return load_lidar_model(config.lidar), lidar.MOUNT.T_cam_from_sensor(config.lidar_extrinsics)
+    return load_lidar_model(config.sensors.lidar.model), lidar.MOUNT.T_cam_from_sensor(config.sensors.lidar.extrinsics)
 
 
 def intrinsics_of(config: RenderConfig) -> Intrinsics:
     """The camera model the settings describe, lens included (SynthgenError for a bad lens)."""
     c = config.resolved()
-    assert c.width is not None and c.height is not None  # resolved() fills every camera setting in
-    assert c.fx is not None and c.fy is not None and c.cx is not None and c.cy is not None
+    assert c.camera.width is not None and c.camera.height is not None  # resolved() fills every camera setting in
+    assert c.camera.fx is not None and c.camera.fy is not None and c.camera.cx is not None and c.camera.cy is not None
     return Intrinsics(
-        c.width, c.height, c.fx, c.fy, c.cx, c.cy, distortion=Distortion(c.distortion_model, c.distortion)
+        c.camera.width,
+        c.camera.height,
+        c.camera.fx,
+        c.camera.fy,
+        c.camera.cx,
+        c.camera.cy,
+        distortion=Distortion(c.camera.distortion_model, c.camera.distortion),
     )
 
 
@@ -580,7 +757,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in data.items():
         name = str(key).replace("-", "_")
-        if name not in FIELDS:
+        if name not in FLAT:
             raise SynthgenError(f"config file {path}: unknown setting {key!r}")
         if name == "outputs":
             value = parse_outputs(value)
@@ -613,10 +790,10 @@ def make_config(settings: dict[str, Any]) -> RenderConfig:
             )
         settings = {**settings, "n": max(count, 1)}
     try:
-        config = RenderConfig(**{k: v for k, v in settings.items() if v is not None})
+        config = RenderConfig.of(**{k: v for k, v in settings.items() if v is not None})
     except TypeError as exc:
         raise SynthgenError(f"bad settings: {exc}") from None
-    if len(config.altitude) != 2:
-        raise SynthgenError(f"--altitude takes MIN MAX, got {list(config.altitude)}")
+    if len(config.search.altitude) != 2:
+        raise SynthgenError(f"--altitude takes MIN MAX, got {list(config.search.altitude)}")
     config.validate()
     return config

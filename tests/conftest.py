@@ -240,7 +240,7 @@ def render_radar_flights(out: Path) -> Path:
     from synthgen.config import RenderConfig
     from synthgen.job.run import render
 
-    cfg = RenderConfig(
+    cfg = RenderConfig.of(
         mesh=str(DEMO_MESH),
         n=10,
         out=str(out),

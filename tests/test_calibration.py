@@ -101,7 +101,7 @@ def test_rendered_samples_record_the_files_K(kind, kalibr, tmp_path):
     s = 64 / 1280
     settings = load_camera(path).resized(64, 48).settings()
     out = tmp_path / "ds"
-    render(RenderConfig(mesh=str(DEMO_MESH), n=2, out=str(out), device="cpu", **settings), progress=False)
+    render(RenderConfig.of(mesh=str(DEMO_MESH), n=2, out=str(out), device="cpu", **settings), progress=False)
     ds = open_dataset(out)
     np.testing.assert_allclose(ds.manifest["camera"]["K"], scaled_K(s), rtol=0, atol=1e-9)
     for sample in ds.iter_samples():
@@ -126,7 +126,7 @@ def test_non_square_calibration_renders_its_own_K(tmp_path):
     K = np.array([[1067.3 * s, 0, (CX + 0.5) * s - 0.5], [0, 1069.8 * s, (CY + 0.5) * s - 0.5], [0, 0, 1]])
     out = tmp_path / "ds"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=2, out=str(out), device="cpu", **cam.resized(64, 48).settings()),
+        RenderConfig.of(mesh=str(DEMO_MESH), n=2, out=str(out), device="cpu", **cam.resized(64, 48).settings()),
         progress=False,
     )
     for sample in open_dataset(out).iter_samples():

@@ -365,7 +365,7 @@ def test_a_render_with_effects_off_and_on(tmp_path):
     from tests.conftest import DEMO_MESH
 
     def job(out, **kw):
-        cfg = RenderConfig(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu", width=64, height=48, seed=5, **kw)
+        cfg = RenderConfig.of(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu", width=64, height=48, seed=5, **kw)
         render(cfg, progress=False)
         return read_tar(out / "shards" / "shard-000000.tar"), json.loads((out / "manifest.json").read_text())
 

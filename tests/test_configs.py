@@ -31,29 +31,29 @@ def test_the_expected_presets_exist_and_are_documented():
 @pytest.mark.parametrize("name", TRAINING_SITES)
 def test_training_sites_follow_the_papers_recipe(name):
     c = loaded(name)
-    assert (c.n, c.altitude, c.tilt, c.yaw) == (10000, (1.0, 51.0), 22.5, 180.0)
-    assert (c.width, c.height) == (640, 480)
-    assert c.fx == pytest.approx(4.1439 / 4.968 * 640) and c.fy == pytest.approx(4.1439 / 3.726 * 480)
+    assert (c.n, c.search.altitude, c.search.tilt, c.search.yaw) == (10000, (1.0, 51.0), 22.5, 180.0)
+    assert (c.camera.width, c.camera.height) == (640, 480)
+    assert c.camera.fx == pytest.approx(4.1439 / 4.968 * 640) and c.camera.fy == pytest.approx(4.1439 / 3.726 * 480)
 
 
 def test_paper_camera_is_the_default_camera_spelled_out():
-    c, default = loaded("paper_camera.yaml"), RenderConfig(mesh="site.obj", n=1, out="out").resolved()
-    assert (c.width, c.height, c.fx, c.fy, c.cx, c.cy) == (
-        default.width,
-        default.height,
-        default.fx,
-        default.fy,
-        default.cx,
-        default.cy,
+    c, default = loaded("paper_camera.yaml"), RenderConfig.of(mesh="site.obj", n=1, out="out").resolved()
+    assert (c.camera.width, c.camera.height, c.camera.fx, c.camera.fy, c.camera.cx, c.camera.cy) == (
+        default.camera.width,
+        default.camera.height,
+        default.camera.fx,
+        default.camera.fy,
+        default.camera.cx,
+        default.camera.cy,
     )
-    assert c.fx == pytest.approx(4.143903289 / 4.968 * 640, abs=1e-3)  # the published config's lens
+    assert c.camera.fx == pytest.approx(4.143903289 / 4.968 * 640, abs=1e-3)  # the published config's lens
 
 
 def test_rhone_validation_flight_is_narrower_with_the_3_5_mm_lens():
     c = loaded("rhone_validation_flight.yaml")
-    assert c.tilt == pytest.approx(math.degrees(0.1745), abs=0.01) and c.yaw == 180.0 and c.n == 2000
-    assert c.fx == c.fy == pytest.approx(3.5 / 4.96 * 640) == pytest.approx(3.5 / 3.72 * 480)
-    assert (c.cx, c.cy) == (319.5, 239.5)
+    assert c.search.tilt == pytest.approx(math.degrees(0.1745), abs=0.01) and c.search.yaw == 180.0 and c.n == 2000
+    assert c.camera.fx == c.camera.fy == pytest.approx(3.5 / 4.96 * 640) == pytest.approx(3.5 / 3.72 * 480)
+    assert (c.camera.cx, c.camera.cy) == (319.5, 239.5)
 
 
 @pytest.mark.slow
@@ -77,5 +77,7 @@ def test_preset_renders_through_the_cli(name, tmp_path):
     assert r.returncode == 0, r.stderr
     settings = open_dataset(out).manifest["config"]
     expected = loaded(name)
-    assert settings["tilt"] == expected.tilt and settings["fx"] == expected.fx and settings["width"] == 640
+    assert (
+        settings["tilt"] == expected.search.tilt and settings["fx"] == expected.camera.fx and settings["width"] == 640
+    )
     assert json.loads(Path(out / "manifest.json").read_text())["num_samples"] == 1

@@ -165,7 +165,7 @@ def test_the_site_renders_detail_at_10_m(tmp_path):
     energy = {}
     for mesh in (SITE, DEMO_MESH):
         out = tmp_path / mesh.stem
-        config = RenderConfig(
+        config = RenderConfig.of(
             mesh=str(mesh), n=3, out=str(out), altitude=(10.0, 10.0), tilt=0.0, width=160, height=120, device="cpu"
         )
         render(config, progress=False)

@@ -31,7 +31,9 @@ BLEARN_NORM = re.compile(r"Depth min: ([.0-9]*) to 0, depth max: ([.0-9]*) to 1"
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("export") / "ds"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=7, out=str(out), width=64, height=48, device="cpu", shard_size=3, seed=5),
+        RenderConfig.of(
+            mesh=str(DEMO_MESH), n=7, out=str(out), width=64, height=48, device="cpu", shard_size=3, seed=5
+        ),
         progress=False,
     )
     return out

@@ -56,7 +56,7 @@ update_rate:                 200.0      #Hz (for discretization of the values ab
 @pytest.fixture(scope="module")
 def terrain():
     caster = RayCaster(*grid_terrain(200.0, 41, wavy))
-    return caster, mesh_only(caster, intrinsics_of(RenderConfig(mesh="-", n=1, out="-")))
+    return caster, mesh_only(caster, intrinsics_of(RenderConfig.of(mesh="-", n=1, out="-")))
 
 
 # --- an independent strapdown integrator -----------------------------------------------------------

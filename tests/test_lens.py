@@ -260,7 +260,7 @@ def test_depth_is_the_opencv_rays_depth(lens, tmp_path):
     cam = LENSES[lens]
     out = tmp_path / lens
     render(
-        RenderConfig(mesh=str(DEMO_MESH), out=str(out), n=1, device="cpu", altitude=(30.0, 51.0), **cam.settings()),
+        RenderConfig.of(mesh=str(DEMO_MESH), out=str(out), n=1, device="cpu", altitude=(30.0, 51.0), **cam.settings()),
         progress=False,
     )
     ds = open_dataset(out)
@@ -291,7 +291,7 @@ def test_refusal_without_custom_cameras(tmp_path):
         pytest.skip("no standalone blender on PATH")
     with pytest.raises(SynthgenError, match=r"has no custom \(OSL\) cameras, which a distorted lens needs") as exc:
         render(
-            RenderConfig(
+            RenderConfig.of(
                 mesh=str(DEMO_MESH), out=str(tmp_path / "old"), n=1, device="cpu", **DRONE.resized(64, 48).settings()
             ),
             progress=False,
@@ -315,7 +315,7 @@ def test_checkerboard_corners_where_opencv_projects_them(lens, tmp_path):
     v, f = grid_terrain(size, 2)
     path = write_textured_obj(tmp_path / "board.obj", v, f, np.dstack([texture] * 3))
     big = cam.resized(cam.width * SUPERSAMPLE)
-    config = RenderConfig(
+    config = RenderConfig.of(
         mesh=str(path), out=str(tmp_path / "o"), n=1, device="cpu", altitude=(22.0, 28.0), tilt=8.0, **big.settings()
     ).resolved()
     mesh = load_mesh(path)
@@ -469,7 +469,7 @@ def test_lit_shading_through_a_lens(wavy_mesh, tmp_path):
     cam = RIG.resized(64)
     out = tmp_path / "lit"
     render(
-        RenderConfig(
+        RenderConfig.of(
             mesh=str(wavy_mesh),
             out=str(out),
             n=2,
@@ -495,7 +495,7 @@ def test_verify_checks_the_lens(tmp_path):
 
     lens_ds = tmp_path / "lens"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), out=str(lens_ds), n=2, device="cpu", **RIG.resized(64).settings()),
+        RenderConfig.of(mesh=str(DEMO_MESH), out=str(lens_ds), n=2, device="cpu", **RIG.resized(64).settings()),
         progress=False,
     )
     assert verify(lens_ds) == ([], 2)
@@ -508,6 +508,8 @@ def test_verify_checks_the_lens(tmp_path):
     )
     assert verify(other)[0] == [f"{shard}: sample 000000001: distortion differs from the manifest's camera"]
     pinhole = tmp_path / "pinhole"
-    render(RenderConfig(mesh=str(DEMO_MESH), out=str(pinhole), n=2, device="cpu", width=64, height=48), progress=False)
+    render(
+        RenderConfig.of(mesh=str(DEMO_MESH), out=str(pinhole), n=2, device="cpu", width=64, height=48), progress=False
+    )
     old = damaged(pinhole, tmp_path / "old", shard=shard, edit=edit_meta("000000000", lambda m: m.pop("distortion")))
     assert verify(old) == ([], 2)

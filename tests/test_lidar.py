@@ -326,13 +326,13 @@ def test_a_config_file_names_the_lidar_and_its_extrinsics(tmp_path):
     T[:3, 3] = [0.1, 0.0, -0.05]
     path = tmp_path / "job.yaml"
     path.write_text(f"lidar: OS0-128\nlidar-extrinsics: {T.ravel().tolist()}\n")
-    config = RenderConfig(mesh="m.obj", n=1, out="o", **load_yaml(path))
+    config = RenderConfig.of(mesh="m.obj", n=1, out="o", **load_yaml(path))
     model, T_cam_from_lidar = lidar_of(config)
     assert model is lidar.PRESETS["os0-128"] and np.array_equal(T_cam_from_lidar, T)
     assert config.dataset_settings()["lidar_extrinsics"] == T.ravel().tolist()
     path.write_text("lidar: vlp-16\nlidar_extrinsics: [1, 0, 0]\n")
     with pytest.raises(SynthgenError) as exc:
-        lidar_of(RenderConfig(mesh="m.obj", n=1, out="o", **load_yaml(path)))
+        lidar_of(RenderConfig.of(mesh="m.obj", n=1, out="o", **load_yaml(path)))
     assert "takes the 16 numbers" in _one_line(exc)
 
 

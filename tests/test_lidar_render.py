@@ -80,7 +80,7 @@ def test_a_swept_scan_in_a_sequence(tmp_path):
     model = tmp_path / "vlp.yaml"
     model.write_text(yaml.safe_dump({"preset": "vlp-16", "columns": 90, "range_noise_m": 0.0}))
     out = tmp_path / "seq"
-    config = RenderConfig(
+    config = RenderConfig.of(
         mesh=str(DEMO_MESH),
         n=3,
         out=str(out),
@@ -149,10 +149,10 @@ def test_bad_lidar_settings_are_one_line(tmp_path, args, message):
 
 
 def test_a_job_without_lidar_keeps_its_record():
-    config = RenderConfig(mesh=str(DEMO_MESH), n=2, out="x")
+    config = RenderConfig.of(mesh=str(DEMO_MESH), n=2, out="x")
     settings = config.dataset_settings()
     assert "lidar" not in settings and "lidar_extrinsics" not in settings
-    with_lidar = RenderConfig(mesh=str(DEMO_MESH), n=2, out="x", lidar="vlp-16").dataset_settings()
+    with_lidar = RenderConfig.of(mesh=str(DEMO_MESH), n=2, out="x", lidar="vlp-16").dataset_settings()
     assert with_lidar["lidar"]["name"] == "vlp-16" and len(with_lidar["lidar_extrinsics"]) == 16
     assert {k: v for k, v in with_lidar.items() if not k.startswith("lidar")} == settings
 

@@ -23,7 +23,9 @@ def dataset(tmp_path_factory) -> Path:
     """7 rendered samples in 4 shards (the last one short)."""
     out = tmp_path_factory.mktemp("loaders") / "ds"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=7, out=str(out), width=32, height=24, device="cpu", shard_size=2, seed=4),
+        RenderConfig.of(
+            mesh=str(DEMO_MESH), n=7, out=str(out), width=32, height=24, device="cpu", shard_size=2, seed=4
+        ),
         progress=False,
     )
     return out

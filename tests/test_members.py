@@ -48,7 +48,7 @@ def extended(tmp_path_factory) -> tuple[Path, dict]:
     tmp = tmp_path_factory.mktemp("members")
     out = tmp / "ds"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=2, out=str(out), width=W, height=H, device="cpu", shard_size=2),
+        RenderConfig.of(mesh=str(DEMO_MESH), n=2, out=str(out), width=W, height=H, device="cpu", shard_size=2),
         progress=False,
     )
     rng = np.random.default_rng(0)

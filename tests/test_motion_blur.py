@@ -245,7 +245,7 @@ def edge_config(path, out, **kw) -> RenderConfig:
     """A job over ``edge_plane`` through ``EDGE_INTR``, Cycles at 16 samples on the CPU."""
     i = EDGE_INTR
     camera = dict(width=i.width, height=i.height, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy)
-    return RenderConfig(mesh=str(path), out=str(out), device="cpu", samples=16, **camera, **kw)
+    return RenderConfig.of(mesh=str(path), out=str(out), device="cpu", samples=16, **camera, **kw)
 
 
 def linear_red(png: bytes) -> np.ndarray:

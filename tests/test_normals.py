@@ -141,7 +141,7 @@ def test_normals_are_the_ray_cast_face_normals(case, facets, request, tmp_path):
         facets = request.getfixturevalue("smooth_facets")
     out = tmp_path / case
     render(
-        RenderConfig(
+        RenderConfig.of(
             mesh=str(facets),
             out=str(out),
             n=3,
@@ -177,7 +177,7 @@ def test_normals_face_the_camera_and_are_unit(facets, tmp_path):
     """Every pixel, creases included: unit length, n . ray < 0 for OpenCV's ray through the centre."""
     out = tmp_path / "ds"
     render(
-        RenderConfig(
+        RenderConfig.of(
             mesh=str(facets), out=str(out), n=2, device="cpu", altitude=(12.0, 35.0), outputs=NORMALS, **RIG.settings()
         ),
         progress=False,
@@ -191,7 +191,7 @@ def test_normals_face_the_camera_and_are_unit(facets, tmp_path):
 
 def demo(out: Path, blender: str | None = None, **kw) -> Path:
     render(
-        RenderConfig(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu", width=32, height=24, shard_size=2, **kw),
+        RenderConfig.of(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu", width=32, height=24, shard_size=2, **kw),
         progress=False,
         blender=blender,
     )

@@ -328,7 +328,7 @@ def test_placement_settings_are_checked_and_recorded_only_when_given(tmp_path):
     record = config.dataset_settings()
     assert record["crs"] == "EPSG:32632" and record["crs_offset"] == [465000, 5247000]
     assert record["altitude_reference"] == "relative" and "altitude_offset" not in record
-    plain = RenderConfig("m.obj", 0, "o", poses="p").dataset_settings()
+    plain = RenderConfig.of(mesh="m.obj", n=0, out="o", poses="p").dataset_settings()
     assert not {"crs", "crs_offset", "altitude_reference", "altitude_offset"} & set(plain)
 
 

@@ -31,7 +31,7 @@ def draw_many(config, mesh, caster, count):
 
 def test_bounds_and_uniform_distributions(flat):
     mesh, caster = flat
-    config = RenderConfig(mesh="-", n=1, out="-", altitude=(5.0, 45.0), tilt=20.0, yaw=90.0)
+    config = RenderConfig.of(mesh="-", n=1, out="-", altitude=(5.0, 45.0), tilt=20.0, yaw=90.0)
     poses = draw_many(config, mesh, caster, 3000)
     alt = np.array([p.altitude_m for p in poses])
     z = np.array([p.position[2] for p in poses])
@@ -53,7 +53,7 @@ def test_bounds_and_uniform_distributions(flat):
 
 def test_rotation_is_nadir_then_heading_then_tilts(flat):
     mesh, caster = flat
-    config = RenderConfig(mesh="-", n=1, out="-")
+    config = RenderConfig.of(mesh="-", n=1, out="-")
     for p in draw_many(config, mesh, caster, 50):
         t = np.radians([p.tilt_x_deg, p.tilt_y_deg, p.yaw_deg])
         expected = R_WORLD_FROM_NADIR_CAM @ rot_z(t[2]) @ rot_x(t[0]) @ rot_y(t[1])
@@ -67,7 +67,7 @@ def test_rotation_is_nadir_then_heading_then_tilts(flat):
 
 def test_zero_tilt_looks_straight_down_with_x_along_heading(flat):
     mesh, caster = flat
-    config = RenderConfig(mesh="-", n=1, out="-", tilt=0.0)
+    config = RenderConfig.of(mesh="-", n=1, out="-", tilt=0.0)
     for p in draw_many(config, mesh, caster, 20):
         R = p.T_local_from_cam[:3, :3]
         np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)  # optical axis along gravity
@@ -86,7 +86,7 @@ def test_altitude_is_above_the_uppermost_surface(tmp_path):
     )
     mesh = load_mesh(path)
     caster = RayCaster(mesh.vertices, mesh.faces)
-    config = RenderConfig(mesh="-", n=1, out="-", altitude=(2.0, 3.0))
+    config = RenderConfig.of(mesh="-", n=1, out="-", altitude=(2.0, 3.0))
     poses = draw_many(config, mesh, caster, 200)
     for p in poses:
         expected_ground = 10.0 if p.position[0] > 0 else 0.0
@@ -101,18 +101,18 @@ def test_positions_without_surface_below_are_redrawn(tmp_path):
     keep = [tri for tri in f if not (v[tri, 0].mean() > 0 and v[tri, 1].mean() > 0)]
     mesh = load_mesh(write_textured_obj(tmp_path / "l.obj", v, np.array(keep), noise_texture(16)))
     caster = RayCaster(mesh.vertices, mesh.faces)
-    for p in draw_many(RenderConfig(mesh="-", n=1, out="-"), mesh, caster, 300):
+    for p in draw_many(RenderConfig.of(mesh="-", n=1, out="-"), mesh, caster, 300):
         assert not (p.position[0] > 0 and p.position[1] > 0)
 
 
 def test_candidate_depends_only_on_seed_index_attempt(flat):
     mesh, caster = flat
-    config = RenderConfig(mesh="-", n=1, out="-", seed=7)
+    config = RenderConfig.of(mesh="-", n=1, out="-", seed=7)
     a = draw_candidate(config, mesh.bounds[:, :2], caster.surface_height, 12, 3)
     draw_candidate(config, mesh.bounds[:, :2], caster.surface_height, 11, 0)  # other draws in between
     b = draw_candidate(config, mesh.bounds[:, :2], caster.surface_height, 12, 3)
     np.testing.assert_array_equal(a.T_local_from_cam, b.T_local_from_cam)
     other = draw_candidate(
-        RenderConfig(mesh="-", n=1, out="-", seed=8), mesh.bounds[:, :2], caster.surface_height, 12, 3
+        RenderConfig.of(mesh="-", n=1, out="-", seed=8), mesh.bounds[:, :2], caster.surface_height, 12, 3
     )
     assert not np.array_equal(a.T_local_from_cam, other.T_local_from_cam)

@@ -22,7 +22,9 @@ W, H, N = 64, 48, 10
 
 
 def config(out) -> RenderConfig:
-    return RenderConfig(mesh=str(DEMO_MESH), n=N, out=str(out), width=W, height=H, device="cpu", seed=3, shard_size=4)
+    return RenderConfig.of(
+        mesh=str(DEMO_MESH), n=N, out=str(out), width=W, height=H, device="cpu", seed=3, shard_size=4
+    )
 
 
 @pytest.fixture(scope="session")

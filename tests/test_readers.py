@@ -34,7 +34,7 @@ WIDTH, HEIGHT = 64, 48
 def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("readers") / "ds"
     render(
-        RenderConfig(
+        RenderConfig.of(
             mesh=str(DEMO_MESH), n=2, out=str(out), width=WIDTH, height=HEIGHT, device="cpu", shard_size=2, seed=11
         ),
         progress=False,

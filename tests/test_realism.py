@@ -264,7 +264,7 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
 
     w, h = 96, 72
     common = {"mesh": str(DEMO_MESH), "device": "cpu", "width": w, "height": h, "fx": 80.0, "fy": 80.0}
-    render(RenderConfig(out=str(tmp_path / "stills"), n=8, seed=2, altitude=(5.0, 15.0), **common), progress=False)
+    render(RenderConfig.of(out=str(tmp_path / "stills"), n=8, seed=2, altitude=(5.0, 15.0), **common), progress=False)
     images = tmp_path / "images"
     images.mkdir()
     rows = [["image", "width", "height", "fx", "fy", "cx", "cy", *(f"T{r}{c}" for r in range(4) for c in range(4))]]
@@ -276,7 +276,8 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
         csv.writer(f).writerows(rows)
     twin = tmp_path / "twin"
     render(
-        RenderConfig(out=str(twin), n=0, poses=str(tmp_path / "twin.csv"), images=str(images), **common), progress=False
+        RenderConfig.of(out=str(twin), n=0, poses=str(tmp_path / "twin.csv"), images=str(images), **common),
+        progress=False,
     )
     assert main(["fit-camera", str(twin), "--out", str(tmp_path / "camera.yaml")]) == 0
     from synthgen.camera.camfx import load_effects
@@ -294,7 +295,7 @@ def test_fit_camera_on_a_rendered_twin(tmp_path):
     # the photos' (CIEDE2000 median on valid pixels, computed here by scikit-image).
     fitted_twin = tmp_path / "fitted"
     render(
-        RenderConfig(
+        RenderConfig.of(
             out=str(fitted_twin),
             n=0,
             poses=str(tmp_path / "twin.csv"),

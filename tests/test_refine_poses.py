@@ -143,7 +143,7 @@ def test_refinement_outside_a_twin_is_one_line_and_writes_nothing(tmp_path, args
 def test_a_twin_without_refinement_records_what_it_did_before():
     from synthgen.config import RenderConfig
 
-    plain = RenderConfig(mesh="m.obj", n=0, out="o", poses="p.csv").dataset_settings()
+    plain = RenderConfig.of(mesh="m.obj", n=0, out="o", poses="p.csv").dataset_settings()
     assert "refine_poses" not in plain and "refine_max" not in plain
-    refined = RenderConfig(mesh="m.obj", n=0, out="o", poses="p.csv", refine_poses=True).dataset_settings()
+    refined = RenderConfig.of(mesh="m.obj", n=0, out="o", poses="p.csv", refine_poses=True).dataset_settings()
     assert refined["refine_poses"] is True and refined["refine_max"] == [1.0, 2.0]

@@ -19,7 +19,7 @@ W, H = 64, 48
 
 def small(mesh, out, **kw) -> RenderConfig:
     kw.setdefault("n", 4)
-    return RenderConfig(mesh=str(mesh), out=str(out), width=W, height=H, device="cpu", **kw)
+    return RenderConfig.of(mesh=str(mesh), out=str(out), width=W, height=H, device="cpu", **kw)
 
 
 def assert_depth_matches_reference(dataset_dir, mesh_path, max_error_m=None, step=1, **ref_kw):
@@ -53,7 +53,7 @@ def test_depth_at_paper_resolution_is_sub_millimetre(tmp_path):
     """Two 640 x 480 frames, every third pixel of every third row (34,000 rays a frame: the exact
     caster is what takes the time) against the independent cast."""
     out = tmp_path / "full"
-    render(RenderConfig(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu"), progress=False)
+    render(RenderConfig.of(mesh=str(DEMO_MESH), out=str(out), n=2, device="cpu"), progress=False)
     ds = assert_depth_matches_reference(out, DEMO_MESH, max_error_m=1e-3, step=3)
     assert (ds.width, ds.height) == (640, 480)
 

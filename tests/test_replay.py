@@ -55,7 +55,7 @@ def test_a_ulog_feeds_the_planner_at_rate_and_at_captures(demo, tmp_path):
     captures = 0.5 + np.arange(9) * 1.7
     path = write_px4_log(tmp_path / "f.ulg", t, truth, capture_times_s=captures)
     ground = float(caster.surface_height(np.array([[10.0, -20.0]]))[0])
-    accept = mesh_only(caster, intrinsics_of(RenderConfig(mesh=str(DEMO_MESH), n=4, out="o", width=64, height=48)))
+    accept = mesh_only(caster, intrinsics_of(RenderConfig.of(mesh=str(DEMO_MESH), n=4, out="o", width=64, height=48)))
     log = LogOptions(anchor=(10.0, -20.0, 35.0))
     plan = plan_file(PoseFile(str(path), 4, 5.0, log=log), caster, 0, 1, accept)
     assert np.allclose(plan.times_s, 4 / 5.0 + np.arange(4) / 5.0)
@@ -188,12 +188,12 @@ def test_bad_flight_logs_are_one_line_and_write_nothing(tmp_path, case, match):
 
 
 def test_the_render_record_keeps_log_flags_only_when_given(tmp_path):
-    base = RenderConfig(mesh="m.obj", n=4, out="o", trajectory="random", frames=2, sequences=2)
+    base = RenderConfig.of(mesh="m.obj", n=4, out="o", trajectory="random", frames=2, sequences=2)
     assert "anchor" not in base.dataset_settings() and "topic" not in base.dataset_settings()
-    stills = RenderConfig(mesh="m.obj", n=4, out="o")
+    stills = RenderConfig.of(mesh="m.obj", n=4, out="o")
     assert not {"anchor", "at", "camera_mount"} & set(stills.dataset_settings())
     with pytest.raises(SynthgenError, match="--anchor: for a flight log given as --trajectory FILE"):
-        RenderConfig(
+        RenderConfig.of(
             mesh="m.obj", n=4, out="o", trajectory="random", frames=2, sequences=2, anchor=(1.0, 2.0)
         ).validate()
     json.dumps(base.dataset_settings())
@@ -205,7 +205,7 @@ def test_a_log_starting_off_the_imu_grid_plans_its_imu(demo, tmp_path):
 
     mesh, _ = demo
     log = write_px4_log(tmp_path / "f.ulg", 0.0123 + np.arange(0, 10, 0.02))
-    config = RenderConfig(
+    config = RenderConfig.of(
         mesh=str(DEMO_MESH), n=3, out="o", width=32, height=24, trajectory=str(log), frames=3, rate=2.0, imu=200.0,
         anchor=(0.0, 0.0, 40.0),
     )  # fmt: skip
@@ -230,7 +230,7 @@ def test_log_flags_from_the_command_line_and_yaml(tmp_path):
     assert load_yaml(yaml) == {"anchor": (10, 20), "camera_mount": (0, -90, 0), "at": "rate"}
     for bad, match in [(dict(anchor=(1.0,)), "--anchor takes X Y or X Y H"), (dict(at="sometimes"), "--at must be")]:
         with pytest.raises(SynthgenError, match=match):
-            RenderConfig(mesh="m", n=2, out="o", trajectory=str(yaml), frames=2, **bad).validate()
+            RenderConfig.of(mesh="m", n=2, out="o", trajectory=str(yaml), frames=2, **bad).validate()
 
 
 def test_a_ulog_over_a_georeferenced_mesh_goes_through_its_crs(tmp_path):
@@ -287,9 +287,9 @@ def test_a_ulog_over_a_georeferenced_mesh_goes_through_its_crs(tmp_path):
 def test_crs_and_altitude_offset_go_with_a_log(tmp_path):
     log = write_px4_log(tmp_path / "f.ulg", np.arange(0, 10, 0.1))
     base = dict(mesh="m", n=2, out="o", trajectory=str(log), frames=2)
-    RenderConfig(**base, crs="EPSG:32632", crs_offset=(1.0, 2.0), altitude_offset=-3.0).validate()
+    RenderConfig.of(**base, crs="EPSG:32632", crs_offset=(1.0, 2.0), altitude_offset=-3.0).validate()
     with pytest.raises(SynthgenError, match="--altitude-reference is for photo folders"):
-        RenderConfig(**base, altitude_reference="relative").validate()
+        RenderConfig.of(**base, altitude_reference="relative").validate()
 
 
 def test_render_settings_place_a_log_through_the_crs(tmp_path):
@@ -305,12 +305,12 @@ def test_render_settings_place_a_log_through_the_crs(tmp_path):
     mesh_path = write_textured_obj(tmp_path / "site.obj", v, f, noise_texture(32))
     log = write_px4_log(tmp_path / "f.ulg", np.arange(0, 10, 0.1))
     base = dict(mesh=str(mesh_path), n=2, out="o", width=32, height=24, trajectory=str(log), frames=2, rate=5.0)
-    geo = RenderConfig(**base, crs="EPSG:32632", crs_offset=(e, n))  # the log's origin at the mesh's (0, 0)
+    geo = RenderConfig.of(**base, crs="EPSG:32632", crs_offset=(e, n))  # the log's origin at the mesh's (0, 0)
     mesh = load_mesh(str(mesh_path), "z")
     plan, _ = SequenceSource.for_mesh(geo, mesh).plan(0)
     assert plan.info["placement"] == "georeferenced (EPSG:32632)"
     assert np.abs(plan.poses()[0, :2, 3] - [0.0, 0.0]).max() < 25  # near the origin: the flight's +-20 m
-    anchored = RenderConfig(**base, crs="EPSG:32632", crs_offset=(e, n), anchor=(50.0, 50.0, 30.0))
+    anchored = RenderConfig.of(**base, crs="EPSG:32632", crs_offset=(e, n), anchor=(50.0, 50.0, 30.0))
     plan, _ = SequenceSource.for_mesh(anchored, mesh).plan(0)
     assert plan.info["placement"] == "anchored"
 
@@ -338,9 +338,11 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
     mesh, caster = demo
     log = write_takeoff_log(tmp_path / "f.ulg")
     config = replay_config(log)
-    assert config.frames == 0 and config.span is None  # nothing asked of the user beyond the log and the rate
+    assert (
+        config.sequence.frames == 0 and config.log.span is None
+    )  # nothing asked of the user beyond the log and the rate
     derived = checked(configured(config, mesh))
-    assert (derived.frames, derived.n, derived.sequences, derived.span) == (8, 8, 1, (1.5, 5.2))
+    assert (derived.sequence.frames, derived.n, derived.sequence.sequences, derived.log.span) == (8, 8, 1, (1.5, 5.2))
     plan, _ = SequenceSource.for_mesh(derived, mesh).plan(0)
     assert np.allclose(plan.times_s, 1.5 + np.arange(8) / 2.0)
     assert plan.info["span"] == {"t_s": [1.5, 5.2], "from": AIRBORNE, "logged_s": [0.0, 6.0], "of": "log"}
@@ -362,11 +364,11 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
     assert record["span"] == [1.5, 5.2] and record["frames"] == 8 and "strict" not in record
     # --sequences 2: two equal parts of the same frames; 3: 8 // 3 = 2 frames each, the last 2 left out
     halves = checked(configured(replay_config(log, sequences=2), mesh))
-    assert (halves.frames, halves.n) == (4, 8)
+    assert (halves.sequence.frames, halves.n) == (4, 8)
     second, _ = SequenceSource.for_mesh(halves, mesh).plan(1)
     assert np.allclose(second.times_s, 3.5 + np.arange(4) / 2.0)
     thirds = checked(configured(replay_config(log, sequences=3), mesh))
-    assert (thirds.frames, thirds.n) == (2, 6)
+    assert (thirds.sequence.frames, thirds.n) == (2, 6)
 
 
 def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(demo, tmp_path):
@@ -382,7 +384,7 @@ def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(d
 
     log = write_takeoff_log(tmp_path / "f.ulg")
     derived, plan = first_plan(replay_config(log, span=(2.0, 4.0)))
-    assert derived.frames == 5 and np.allclose(plan.times_s, [2.0, 2.5, 3.0, 3.5, 4.0])
+    assert derived.sequence.frames == 5 and np.allclose(plan.times_s, [2.0, 2.5, 3.0, 3.5, 4.0])
     assert plan.info["span"]["from"] == "--span" and plan.info["span"]["t_s"] == [2.0, 4.0]
     # --frames with --span: frames from the span's start, which must hold them all
     derived, plan = first_plan(replay_config(log, span=(2.2, 4.0), frames=3))
@@ -391,20 +393,20 @@ def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(d
         first_plan(replay_config(log, span=(2.2, 4.0), frames=3, sequences=2))  # sequence 1 would end at 4.7 s
     bag = write_ros_bag(tmp_path / "f.bag", "rosbag1", np.arange(0, 10, 0.1))
     derived, plan = first_plan(replay_config(bag, anchor=(0.0, 0.0, 30.0)))
-    assert derived.frames == 20 and plan.info["span"]["from"] == "the whole log"  # 0..9.9 s: floor(19.8) + 1
+    assert derived.sequence.frames == 20 and plan.info["span"]["from"] == "the whole log"  # 0..9.9 s: floor(19.8) + 1
     ulog = write_px4_log(tmp_path / "plain.ulg", np.arange(0, 10, 0.1))
     derived, plan = first_plan(replay_config(ulog, anchor=(0.0, 0.0, 30.0)))
     assert plan.info["span"]["from"] == "the whole log: no vehicle_land_detected"
     tum = tmp_path / "f.txt"
     tum.write_text("".join(f"{t} {2 * t} 0 80 1 0 0 0\n" for t in (0.0, 1.0, 2.0, 3.0)))  # nadir (180 deg about x)
     derived, plan = first_plan(replay_config(tum, anchor=None))
-    assert derived.frames == 7 and plan.info["span"]["from"] == "the whole file"
+    assert derived.sequence.frames == 7 and plan.info["span"]["from"] == "the whole file"
     assert plan.info["span"]["of"] == "pose file" and np.allclose(plan.times_s, np.arange(7) / 2.0)
     # --at captures without --frames: the captures inside the airborne span (1.5..5.2 s), in equal parts
     captures = np.array([0.4, 1.2, 1.7, 2.3, 2.9, 3.6, 4.4, 5.1, 5.6])
     log = write_takeoff_log(tmp_path / "c.ulg", capture_times_s=captures)
     derived, plan = first_plan(replay_config(log, at="captures", sequences=2))
-    assert derived.frames == 3 and np.allclose(plan.times_s, captures[2:5], atol=1e-6)  # 6 inside: 1.7..5.1
+    assert derived.sequence.frames == 3 and np.allclose(plan.times_s, captures[2:5], atol=1e-6)  # 6 inside: 1.7..5.1
     second = SequenceSource.for_mesh(derived, mesh).plan(1)[0]
     assert np.allclose(second.times_s, captures[5:8], atol=1e-6)
 
@@ -500,10 +502,10 @@ def test_the_dry_run_of_a_replay_says_its_span_and_the_frames_past_the_mesh(tmp_
 def test_records_of_replays_keep_their_keys_unless_span_or_strict_are_set(tmp_path):
     """--frames jobs record what they did before --span and --strict existed; the new keys appear when set."""
     log = write_px4_log(tmp_path / "f.ulg", np.arange(0, 10, 0.1))
-    base = RenderConfig(mesh="m", n=4, out="o", trajectory=str(log), frames=4, anchor=(0.0, 0.0, 30.0))
+    base = RenderConfig.of(mesh="m", n=4, out="o", trajectory=str(log), frames=4, anchor=(0.0, 0.0, 30.0))
     assert not {"span", "strict"} & set(base.dataset_settings())
-    assert not {"span", "strict"} & set(RenderConfig(mesh="m", n=4, out="o").dataset_settings())
-    strict = RenderConfig(mesh="m", n=4, out="o", trajectory=str(log), frames=4, strict=True, span=(1.0, 5.0))
+    assert not {"span", "strict"} & set(RenderConfig.of(mesh="m", n=4, out="o").dataset_settings())
+    strict = RenderConfig.of(mesh="m", n=4, out="o", trajectory=str(log), frames=4, strict=True, span=(1.0, 5.0))
     assert strict.dataset_settings()["strict"] is True and strict.dataset_settings()["span"] == [1.0, 5.0]
     json.dumps(strict.dataset_settings())
     args = (

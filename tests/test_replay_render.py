@@ -37,7 +37,7 @@ R_FLU_FROM_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
 
 
 def config(out: Path, trajectory: str, **kw) -> RenderConfig:
-    return RenderConfig(
+    return RenderConfig.of(
         mesh=str(DEMO_MESH),
         n=4,
         out=str(out),

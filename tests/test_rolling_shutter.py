@@ -104,7 +104,7 @@ def nadir(x: float, y: float, z: float, yaw: float) -> np.ndarray:
 
 def session_config(mesh: Path, intr: Intrinsics, out: Path) -> RenderConfig:
     d = intr.distortion
-    return RenderConfig(
+    return RenderConfig.of(
         mesh=str(mesh),
         out=str(out),
         n=1,
@@ -205,7 +205,7 @@ def test_each_candidate_of_the_pose_search_gets_its_own_rows(terrain, tmp_path):
     def search(text: str) -> PoseSearch:
         effects = tmp_path / f"{abs(hash(text))}.yaml"
         effects.write_text(text)
-        config = RenderConfig(
+        config = RenderConfig.of(
             mesh=str(terrain), out=str(tmp_path / "o"), n=1, width=W, height=H, camera_effects=str(effects)
         ).resolved()
         return PoseSearch.for_mesh(config, load_mesh(terrain))
@@ -238,7 +238,7 @@ def test_each_candidate_of_the_pose_search_gets_its_own_rows(terrain, tmp_path):
 def test_what_a_rolling_shutter_cannot_feed_is_one_line(tmp_path, extra, message):
     effects = tmp_path / "rs.yaml"
     effects.write_text("readout_time_s: 0.03\n")
-    config = RenderConfig(mesh=str(DEMO_MESH), out=str(tmp_path / "o"), camera_effects=str(effects), **extra)
+    config = RenderConfig.of(mesh=str(DEMO_MESH), out=str(tmp_path / "o"), camera_effects=str(effects), **extra)
     with pytest.raises(SynthgenError, match=message.replace("(", r"\(").replace(")", r"\)")) as exc:
         config.validate()
     assert "\n" not in str(exc.value)
@@ -337,9 +337,9 @@ def test_a_still_job_moves_its_rows_and_without_motion_changes_nothing(terrain, 
     still = tmp_path / "still.yaml"
     still.write_text("readout_time_s: 0.03\n")
     base = dict(mesh=str(terrain), n=2, device="cpu", width=W, height=H, altitude=(25.0, 35.0), seed=3)
-    render(RenderConfig(out=str(tmp_path / "m"), camera_effects=str(moving), **base), progress=False)
-    render(RenderConfig(out=str(tmp_path / "s"), camera_effects=str(still), **base), progress=False)
-    render(RenderConfig(out=str(tmp_path / "d"), **base), progress=False)
+    render(RenderConfig.of(out=str(tmp_path / "m"), camera_effects=str(moving), **base), progress=False)
+    render(RenderConfig.of(out=str(tmp_path / "s"), camera_effects=str(still), **base), progress=False)
+    render(RenderConfig.of(out=str(tmp_path / "d"), **base), progress=False)
     tm = trimesh.load(str(terrain), force="mesh", process=False)
     for meta, depth in read_samples(tmp_path / "m"):
         K = np.asarray(meta["K"])
@@ -363,7 +363,7 @@ def test_sequence_rows_along_the_trajectory(tmp_path):
 
     effects = tmp_path / "rs.yaml"
     effects.write_text("readout_time_s: 0.03\n")
-    config = RenderConfig(
+    config = RenderConfig.of(
         mesh=str(DEMO_MESH),
         out=str(tmp_path / "seq"),
         n=2,
@@ -432,7 +432,9 @@ def test_a_flights_shots_are_stills_with_rows(terrain, tmp_path):
     effects.write_text("readout_time_s: 0.03\nspeed_mps: 12\n")
     out = tmp_path / "twin"
     render(
-        RenderConfig(mesh=str(terrain), poses=str(path), n=0, out=str(out), device="cpu", camera_effects=str(effects)),
+        RenderConfig.of(
+            mesh=str(terrain), poses=str(path), n=0, out=str(out), device="cpu", camera_effects=str(effects)
+        ),
         progress=False,
     )
     tm = trimesh.load(str(terrain), force="mesh", process=False)

@@ -39,7 +39,7 @@ DEBIAN_BLENDER = shutil.which("blender")
 
 
 def config(out: Path, n: int = 12) -> RenderConfig:
-    return RenderConfig(mesh=str(DEMO_MESH), n=n, out=str(out), shard_size=3, width=64, height=48, device="cpu")
+    return RenderConfig.of(mesh=str(DEMO_MESH), n=n, out=str(out), shard_size=3, width=64, height=48, device="cpu")
 
 
 def dataset_bytes(out: Path) -> dict[str, bytes]:

@@ -55,7 +55,7 @@ def sequence_config(out: Path, **kw) -> RenderConfig:
         imu=200.0,
     )
     base.update(kw)
-    return RenderConfig(**base)
+    return RenderConfig.of(**base)
 
 
 @pytest.fixture(scope="module")

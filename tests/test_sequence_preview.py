@@ -39,7 +39,7 @@ def config(out, **kw) -> RenderConfig:
         outputs=("rgb", "depth", "flow"),
     )
     base.update(kw)
-    return RenderConfig(**base)
+    return RenderConfig.of(**base)
 
 
 @pytest.fixture(scope="module")

@@ -54,7 +54,7 @@ def test_render_in_process(tmp_path):
     from synthgen.config import RenderConfig
     from synthgen.job.run import render
 
-    render(RenderConfig(mesh=DEMO, n=1, out=str(tmp_path / "ds"), width=32, height=24, device="cpu"), progress=False)
+    render(RenderConfig.of(mesh=DEMO, n=1, out=str(tmp_path / "ds"), width=32, height=24, device="cpu"), progress=False)
 
 
 def test_render_caught_by_the_test(tmp_path):

@@ -61,7 +61,7 @@ def terrain():
     paper camera's mesh-only check."""
     v, f = grid_terrain(200.0, 41, wavy)
     caster = RayCaster(v, f)
-    intr = intrinsics_of(RenderConfig(mesh="-", n=1, out="-"))
+    intr = intrinsics_of(RenderConfig.of(mesh="-", n=1, out="-"))
     return caster, trimesh.Trimesh(v, f, process=False), intr, mesh_only(caster, intr)
 
 
@@ -283,7 +283,7 @@ def test_random_flight_statistics_and_replanning(terrain):
 
 def test_random_flight_from_render_settings(terrain):
     caster, _, _, accept = terrain
-    config = RenderConfig(mesh="-", n=1, out="-", altitude=(10.0, 20.0), tilt=5.0, max_attempts=300)
+    config = RenderConfig.of(mesh="-", n=1, out="-", altitude=(10.0, 20.0), tilt=5.0, max_attempts=300)
     settings = RandomFlight.from_config(config, 30, 15.0)
     assert (settings.altitude_m, settings.tilt_deg, settings.max_attempts) == ((10.0, 20.0), 5.0, 300)
     plan = plan_random(settings, caster, 0, 5, accept)
@@ -293,7 +293,7 @@ def test_random_flight_from_render_settings(terrain):
 
 def test_mesh_too_small_for_the_envelope_is_one_line():
     caster = RayCaster(*grid_terrain(10.0, 5))
-    accept = mesh_only(caster, intrinsics_of(RenderConfig(mesh="-", n=1, out="-")))
+    accept = mesh_only(caster, intrinsics_of(RenderConfig.of(mesh="-", n=1, out="-")))
     with pytest.raises(SynthgenError) as err:
         plan_random(RandomFlight(20, 10.0, (51.0, 51.0), max_attempts=200), caster, 0, 0, accept)
     msg = str(err.value)

@@ -41,7 +41,7 @@ BASE = {"mesh": "m.obj", "n": 10, "out": "o"}
 )
 def test_validate_names_the_bad_setting(change, message):
     with pytest.raises(SynthgenError) as err:
-        RenderConfig(**{**BASE, **change}).validate()
+        RenderConfig.of(**{**BASE, **change}).validate()
     assert str(err.value) == message
 
 
@@ -57,7 +57,7 @@ def test_validate_names_the_bad_setting(change, message):
     ],
 )
 def test_validate_accepts_the_edges_of_each_range(change):
-    RenderConfig(**{**BASE, **change}).validate()
+    RenderConfig.of(**{**BASE, **change}).validate()
 
 
 @pytest.mark.parametrize(
@@ -65,7 +65,7 @@ def test_validate_accepts_the_edges_of_each_range(change):
     [
         ({"n": 5}, "missing required setting(s): --mesh, --out"),
         ({**BASE, "n": None}, "missing required setting(s): --n"),
-        ({**BASE, "bogus": 1}, "bad settings: RenderConfig.__init__() got an unexpected keyword argument 'bogus'"),
+        ({**BASE, "bogus": 1}, "bad settings: unexpected setting(s) 'bogus'"),
         ({**BASE, "altitude": (1.0, 2.0, 3.0)}, "--altitude takes MIN MAX, got [1.0, 2.0, 3.0]"),
         ({**BASE, "tilt": 95.0}, "--tilt must be in [0, 90) degrees, got 95"),  # make_config validates
     ],
@@ -78,7 +78,7 @@ def test_make_config_errors(settings, message):
 
 def test_make_config_leaves_unset_settings_at_their_defaults():
     config = make_config({**BASE, "tilt": None, "width": 64})
-    assert (config.tilt, config.width) == (22.5, 64)
+    assert (config.search.tilt, config.camera.width) == (22.5, 64)
 
 
 def load_error(path: Path) -> str:

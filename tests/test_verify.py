@@ -36,7 +36,7 @@ S0, S1 = "shards/shard-000000.tar", "shards/shard-000001.tar"  # samples 0-1 and
 def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("verify") / "ds"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=4, out=str(out), shard_size=2, width=64, height=48, device="cpu"),
+        RenderConfig.of(mesh=str(DEMO_MESH), n=4, out=str(out), shard_size=2, width=64, height=48, device="cpu"),
         progress=False,
     )
     return out

@@ -54,7 +54,9 @@ def blueprint_views(path: Path) -> dict[str, tuple[str, str, list[str]]]:
 def stills(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("view") / "ds"
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=4, out=str(out), width=64, height=48, device="cpu", shard_size=2, seed=5),
+        RenderConfig.of(
+            mesh=str(DEMO_MESH), n=4, out=str(out), width=64, height=48, device="cpu", shard_size=2, seed=5
+        ),
         progress=False,
     )
     return out

@@ -8,7 +8,6 @@ pose search uses. The figure (``<dry-run png>-blur.png``) marks ratio 1 (one tex
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +35,7 @@ class BlurCurve:
 def blur_curve(config: RenderConfig, mesh: Mesh, dry: PoseSearch, count: int) -> BlurCurve:
     """The ratio of ``count`` poses drawn as the render draws them (indices 0..count-1), none rejected for
     blur; ``dry`` is the dry run's own search (its casters are reused)."""
-    unbounded = dataclasses.replace(config, max_blur=None, texture_gsd=True)
+    unbounded = config.replace(max_blur=None, texture_gsd=True)
     search = PoseSearch(unbounded, mesh, dry.caster, dry.intr, dry.gsd or gsd_of(unbounded, mesh, None))
     rows = []
     for i in range(count):
@@ -77,8 +76,10 @@ def draw_blur_curve(png: str | Path, curve: BlurCurve, config: RenderConfig, tit
     ax = fig.add_subplot(1, 1, 1)
     ax.scatter(curve.altitude_m, curve.blur_ratio, s=8, c="tab:blue", label="a candidate pose")
     ax.axhline(1.0, color="k", ls="--", lw=0.9, label="1: a texel per pixel")
-    if config.max_blur is not None and config.max_blur != 1.0:
-        ax.axhline(config.max_blur, color="tab:red", ls="--", lw=0.9, label=f"--max-blur {config.max_blur:g}")
+    if config.search.max_blur is not None and config.search.max_blur != 1.0:
+        ax.axhline(
+            config.search.max_blur, color="tab:red", ls="--", lw=0.9, label=f"--max-blur {config.search.max_blur:g}"
+        )
     ax.set_yscale("log")
     ax.set_xlabel("altitude above ground [m]")
     ax.set_ylabel("blur ratio (texture GSD / pixel GSD)")
@@ -103,7 +104,9 @@ def dry_run_blur(config: RenderConfig, mesh: Mesh, dry: PoseSearch, png: str | P
         f"f = {focal_px(intr):.1f} px, {GSD_STRIDE_PX} px ray grid)"
     )
     draw_blur_curve(path, curve, config, title)
-    limits = [1.0] + ([config.max_blur] if config.max_blur is not None and config.max_blur != 1.0 else [])
+    limits = [1.0] + (
+        [config.search.max_blur] if config.search.max_blur is not None and config.search.max_blur != 1.0 else []
+    )
     return {
         "png": str(path),
         "poses": len(curve.altitude_m),

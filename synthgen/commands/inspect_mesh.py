@@ -61,10 +61,10 @@ def materials_summary(path: Path) -> dict[str, Any]:
 
 
 def camera_of(width: int, height: int) -> Intrinsics:
-    c = RenderConfig(mesh="", n=1, out="", width=width, height=height).resolved()
-    assert c.width is not None and c.height is not None  # resolved() fills every camera setting in
-    assert c.fx is not None and c.fy is not None and c.cx is not None and c.cy is not None
-    return Intrinsics(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
+    c = RenderConfig.of(mesh="", n=1, out="", width=width, height=height).resolved()
+    assert c.camera.width is not None and c.camera.height is not None  # resolved() fills every camera setting in
+    assert c.camera.fx is not None and c.camera.fy is not None and c.camera.cx is not None and c.camera.cy is not None
+    return Intrinsics(c.camera.width, c.camera.height, c.camera.fx, c.camera.fy, c.camera.cx, c.camera.cy)
 
 
 def inspect_mesh(mesh: Mesh, fp: Footprint, intr: Intrinsics, tilt: float, cleaning: bool) -> dict[str, Any]:
@@ -201,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(format_report(report, RenderConfig(mesh="", n=1, out="").altitude[1]))
+        print(format_report(report, RenderConfig.of(mesh="", n=1, out="").search.altitude[1]))
         if args.png:
             print(f"preview     {args.png}")
     sys.stdout.flush()

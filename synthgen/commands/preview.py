@@ -658,7 +658,7 @@ def dry_run_stills(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     try:
         run, mesh, caster = sample_poses(config)
     except SynthgenError as exc:  # with --max-blur: still draw which altitudes the mesh can serve
-        if config.max_blur is None or "no usable camera pose" not in str(exc):
+        if config.search.max_blur is None or "no usable camera pose" not in str(exc):
             raise
         from synthgen.commands.blur_curve import dry_run_blur, served_line
 
@@ -686,12 +686,12 @@ def dry_run_stills(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         poses=[PoseRow.from_pose(p, mesh.offset) for p in run.poses],
         depths_m=grid_depths(caster, intr, run.poses),
         depth_label=f"ray cast, {DEPTH_GRID[0]}x{DEPTH_GRID[1]} px grid per pose",
-        altitude_range=config.altitude,
-        tilt=config.tilt,
+        altitude_range=config.search.altitude,
+        tilt=config.search.tilt,
         terrain=terrain_map(mesh, caster),
     )
     result["panels"] = draw(png, ov, [])
-    if config.texture_gsd or config.max_blur is not None:  # the blur ratio against altitude, beside it
+    if config.output.texture_gsd or config.search.max_blur is not None:  # the blur ratio against altitude, beside it
         from synthgen.commands.blur_curve import dry_run_blur
 
         assert run.search is not None
@@ -714,7 +714,7 @@ def dry_run_flight(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         hits = np.isfinite(grid_depths(source.caster, pose.intrinsics, [pose]))
         metas.append({"T_world_from_cam": T.tolist(), "valid_fraction": float(hits.mean()), "alignment": None})
     title = (
-        f"dry run of {config.poses}: {config.n} shots at {config.width}x{config.height} over "
+        f"dry run of {config.twin.poses}: {config.n} shots at {config.camera.width}x{config.camera.height} over "
         f"{Path(config.mesh).name} (no rendering: mesh coverage by a {DEPTH_GRID[0]}x{DEPTH_GRID[1]} ray grid)"
     )
     panels = draw_twin(png, title, metas, [], terrain_map(mesh, source.caster))
@@ -924,7 +924,7 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     poses, times, alts, speeds = [], [], [], []
     attempts = replanned = 0
     rejected: dict[str, int] = {}
-    for s in range(config.sequences):
+    for s in range(config.sequence.sequences):
         plan, _ = source.plan(s)
         T = plan.poses()
         ground = source.caster.surface_height(T[:, :2, 3])
@@ -938,12 +938,13 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         replanned += plan.stats.replanned_segments
         for why, n in plan.stats.reasons.items():
             rejected[why] = rejected.get(why, 0) + n
+    seq = config.sequence
     title = (
-        f"dry run of {Path(config.mesh).name}: {config.sequences} {config.trajectory} sequences x {config.frames} "
-        f"frames at {config.rate:g} Hz, seed {config.seed}; {attempts} candidates, {replanned} segments "
+        f"dry run of {Path(config.mesh).name}: {seq.sequences} {seq.trajectory} sequences x {seq.frames} "
+        f"frames at {seq.rate:g} Hz, seed {config.seed}; {attempts} candidates, {replanned} segments "
         "planned again (no rendering)"
     )
-    band = config.altitude if config.trajectory == "random" else None
+    band = config.search.altitude if config.sequence.trajectory == "random" else None
     tracks = [p[:, :3, 3] for p in poses]
     panels = draw_sequence(png, title, tracks, times, alts, band, terrain_map(mesh, source.caster))
     alt = np.concatenate(alts)
@@ -951,9 +952,9 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     return {
         "png": str(png),
         "kind": "sequence",
-        "sequences": config.sequences,
-        "frames": config.frames,
-        "num_samples": config.sequences * config.frames,
+        "sequences": config.sequence.sequences,
+        "frames": config.sequence.frames,
+        "num_samples": config.sequence.sequences * config.sequence.frames,
         "attempts": attempts,
         "replanned_segments": replanned,
         "rejected": rejected,
@@ -966,9 +967,9 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         "imu_check": source.plan(0)[0].info.get("imu_check"),  # a flight log's: its IMU against the replay
         "replay": source.plan(0)[0].info.get("span"),  # a replay's window and why (None: --frames from its start)
         "frames_past_mesh": sum(
-            source.plan(s)[0].info.get("frames_past_mesh", {}).get("count", 0) for s in range(config.sequences)
+            source.plan(s)[0].info.get("frames_past_mesh", {}).get("count", 0) for s in range(config.sequence.sequences)
         ),
-        "config": {"rate": config.rate, "at": config.at},
+        "config": {"rate": config.sequence.rate, "at": config.log.at},
     }
 
 
@@ -1067,7 +1068,7 @@ class Kind:
 
 def config_kind(config: RenderConfig) -> str:
     """The kind of dataset a job's settings make: a flight's shots, sequences, or stills."""
-    return "twin" if config.poses else "sequence" if config.trajectory else "stills"
+    return "twin" if config.twin.poses else "sequence" if config.sequence.trajectory else "stills"
 
 
 KINDS: dict[str, Kind] = {  # by the manifest's ``kind`` (``config_kind`` names a job's)

@@ -77,12 +77,16 @@ def settings_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
 def job_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
     """The manifest without its shards and stats: what ``finalize`` (or ``synthgen merge``) completes."""
     intr = intrinsics_of(config)
-    flight = {"kind": "twin", "poses": {"path": config.poses, "images": config.images}} if config.poses else {}
-    if config.trajectory:
+    flight = (
+        {"kind": "twin", "poses": {"path": config.twin.poses, "images": config.twin.images}}
+        if config.twin.poses
+        else {}
+    )
+    if config.sequence.trajectory:
         flight = sequence_record(config)
     return {
         **flight,
-        **channel_notes(config.outputs),  # what the manifest says of each channel asked for (members.MEMBERS)
+        **channel_notes(config.output.outputs),  # what the manifest says of each channel asked for (members.MEMBERS)
         **config.rig().record(),  # the camera's effects and each sensor: model, mount
         "num_samples": config.n,
         "seed": config.seed,

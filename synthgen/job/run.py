@@ -64,7 +64,7 @@ def render(
     config.validate()
     mesh = load_mesh(config.mesh, config.up_axis)
     config = checked(configured(config, mesh))
-    if config.max_blur is not None:
+    if config.search.max_blur is not None:
         texel_footprints(config, mesh)  # a mesh without a texture: one line, before anything is written
     out = Path(config.out)
     state = open_output(out)
@@ -77,7 +77,7 @@ def render(
         own_mesh = mesh if in_process else None  # other processes load their own: don't hold a copy here
         del mesh
         try:
-            writer = DatasetWriter(out, config.n, config.shard_size)
+            writer = DatasetWriter(out, config.n, config.output.shard_size)
             writer.pack_ready()
         except OSError as exc:
             raise output_error(exc, out) from None

@@ -32,11 +32,11 @@ def scene_spec(config: RenderConfig, mesh: Mesh) -> SceneSpec:
         str(blender_mesh),
         blender_matrix,
         intrinsics_of(config),
-        config.shading,
-        config.samples,
-        config.device,
+        config.render.shading,
+        config.render.samples,
+        config.render.device,
         config.seed,
-        normals="normal" in config.outputs,
+        normals="normal" in config.output.outputs,
         custom_camera=RollingShutter.of(effects_of(config), config.seed) is not None,
     )
 
@@ -60,7 +60,7 @@ def render_shards(
     source = pose_source(config, mesh, config.rig())  # the job's sensors, built once for its sources
     del mesh  # the pose checks keep what they need
     try:
-        writer = DatasetWriter(out, config.n, config.shard_size)
+        writer = DatasetWriter(out, config.n, config.output.shard_size)
     except OSError as exc:
         raise output_error(exc, out) from None
     report = reporter or (lambda accepted, rejected: None)

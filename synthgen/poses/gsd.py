@@ -79,12 +79,12 @@ def view_gsd(
 def texel_footprints(config: RenderConfig, mesh: Mesh) -> np.ndarray | None:
     """Each triangle's texel footprint where the job records or bounds the blur ratio, else None (nothing
     read). A mesh without any texture cannot be bounded: one line; recorded, it warns and records nulls."""
-    if not config.texture_gsd and config.max_blur is None:
+    if not config.output.texture_gsd and config.search.max_blur is None:
         return None
     texels = mesh.texels
     if not texels.textured:
         why = texels.note or "no UV-mapped texture"
-        if config.max_blur is not None:
+        if config.search.max_blur is not None:
             raise SynthgenError(
                 f"--max-blur needs a textured mesh: {mesh.path.name} has {why}, so its blur ratio cannot be measured"
             )

@@ -187,9 +187,14 @@ class RandomFlight:
 
     @classmethod
     def from_config(cls, config: RenderConfig, frames: int, rate_hz: float, **kwargs: Any) -> RandomFlight:
-        lo, hi = config.altitude
+        lo, hi = config.search.altitude
         return cls(
-            frames, rate_hz, (float(lo), float(hi)), float(config.tilt), max_attempts=config.max_attempts, **kwargs
+            frames,
+            rate_hz,
+            (float(lo), float(hi)),
+            float(config.search.tilt),
+            max_attempts=config.search.max_attempts,
+            **kwargs,
         )
 
     def validate(self) -> None:

@@ -90,24 +90,31 @@ class FramePose:
 
 def planner_settings(config: RenderConfig, intr: Intrinsics, mesh: Mesh) -> Any:
     """The planner's settings for the job's ``--trajectory``."""
-    kind = config.trajectory
+    kind = config.sequence.trajectory
     limits = MotionLimits(
-        max_speed_mps=config.max_speed, max_accel_mps2=config.max_accel, max_yaw_rate_dps=config.max_yaw_rate
+        max_speed_mps=config.sequence.max_speed,
+        max_accel_mps2=config.sequence.max_accel,
+        max_yaw_rate_dps=config.sequence.max_yaw_rate,
     )
     if kind == "random":
-        return RandomFlight.from_config(config, config.frames, config.rate, limits=limits)
+        return RandomFlight.from_config(config, config.sequence.frames, config.sequence.rate, limits=limits)
     if kind == "survey":
-        speed = 8.0 if config.flight_speed is None else config.flight_speed
+        speed = 8.0 if config.sequence.flight_speed is None else config.sequence.flight_speed
         return SurveyFlight(
-            config.frames, config.rate, intr, height_m=config.flight_height, speed_mps=speed, limits=limits
+            config.sequence.frames,
+            config.sequence.rate,
+            intr,
+            height_m=config.sequence.flight_height,
+            speed_mps=speed,
+            limits=limits,
         )
     if kind == "orbit":
-        speed = 5.0 if config.flight_speed is None else config.flight_speed
+        speed = 5.0 if config.sequence.flight_speed is None else config.sequence.flight_speed
         return OrbitFlight(
-            config.frames,
-            config.rate,
-            radius_m=config.orbit_radius,
-            height_m=config.flight_height,
+            config.sequence.frames,
+            config.sequence.rate,
+            radius_m=config.sequence.orbit_radius,
+            height_m=config.sequence.flight_height,
             speed_mps=speed,
             limits=limits,
         )
@@ -115,8 +122,10 @@ def planner_settings(config: RenderConfig, intr: Intrinsics, mesh: Mesh) -> Any:
     ox, oy, oz = (float(v) for v in mesh.offset)
     crs: str | None = None
     crs_offset = (0.0, 0.0, 0.0)
-    if config.anchor is None and (config.crs or any(g.get("crs") for g in mesh.georef)) and is_log(kind):
-        mesh_crs = crs_of_mesh(mesh, config.crs, config.crs_offset)  # a log's WGS84 reference goes through it
+    if config.log.anchor is None and (config.placement.crs or any(g.get("crs") for g in mesh.georef)) and is_log(kind):
+        mesh_crs = crs_of_mesh(
+            mesh, config.placement.crs, config.placement.crs_offset
+        )  # a log's WGS84 reference goes through it
         crs, crs_offset = (
             mesh_crs.crs,
             (float(mesh_crs.offset_m[0]), float(mesh_crs.offset_m[1]), float(mesh_crs.offset_m[2])),
@@ -124,16 +133,24 @@ def planner_settings(config: RenderConfig, intr: Intrinsics, mesh: Mesh) -> Any:
     log = LogOptions(
         crs=crs,
         crs_offset_m=crs_offset,
-        topic=config.topic,
-        frame=config.frame,
-        imu_topic=config.imu_topic,
-        anchor=config.anchor,
-        camera_mount=config.camera_mount,
-        at=config.at,
-        altitude_offset_m=config.altitude_offset or 0.0,
+        topic=config.log.topic,
+        frame=config.log.frame,
+        imu_topic=config.log.imu_topic,
+        anchor=config.log.anchor,
+        camera_mount=config.log.camera_mount,
+        at=config.log.at,
+        altitude_offset_m=config.placement.altitude_offset or 0.0,
     )
-    span = None if config.span is None else (float(config.span[0]), float(config.span[1]))
-    return PoseFile(kind, config.frames, config.rate, offset_m=(ox, oy, oz), log=log, span_s=span, strict=config.strict)
+    span = None if config.log.span is None else (float(config.log.span[0]), float(config.log.span[1]))
+    return PoseFile(
+        kind,
+        config.sequence.frames,
+        config.sequence.rate,
+        offset_m=(ox, oy, oz),
+        log=log,
+        span_s=span,
+        strict=config.log.strict,
+    )
 
 
 def replay_configured(config: RenderConfig) -> RenderConfig:
@@ -142,31 +159,38 @@ def replay_configured(config: RenderConfig) -> RenderConfig:
     at exact 1/rate steps from its start, floor((t1 - t0) rate) + 1 of them; sequence s takes K = that // S
     of them from frame sK (the last few, fewer than S, are left out). With ``--at captures``, the captures
     inside the span, K = their count // S. The span and K go into the settings (and so the record)."""
-    assert config.trajectory is not None
-    if config.frames:  # --frames K: as given (from the file's first pose, or from --span's start)
+    assert config.sequence.trajectory is not None
+    if config.sequence.frames:  # --frames K: as given (from the file's first pose, or from --span's start)
         return config
     log = LogOptions(
-        topic=config.topic, frame=config.frame, imu_topic=config.imu_topic, camera_mount=config.camera_mount
+        topic=config.log.topic,
+        frame=config.log.frame,
+        imu_topic=config.log.imu_topic,
+        camera_mount=config.log.camera_mount,
     )
-    if config.at == "captures":
+    if config.log.at == "captures":
         log = dataclasses.replace(log, at="captures")
-    given = None if config.span is None else (float(config.span[0]), float(config.span[1]))
-    span = replay_span(config.trajectory, log, given)
-    total = span.captures if span.captures is not None else span.frames(config.rate)
-    K = total // config.sequences
+    given = None if config.log.span is None else (float(config.log.span[0]), float(config.log.span[1]))
+    span = replay_span(config.sequence.trajectory, log, given)
+    total = span.captures if span.captures is not None else span.frames(config.sequence.rate)
+    K = total // config.sequence.sequences
     if K < 2:
-        what = "camera captures" if span.captures is not None else f"frames at {config.rate:g} Hz"
+        what = "camera captures" if span.captures is not None else f"frames at {config.sequence.rate:g} Hz"
         raise SynthgenError(
-            f"the replayed span of {config.trajectory}, {span.t0_s:.3f}-{span.t1_s:.3f} s ({span.why}), holds "
-            f"{total} {what}: too few for {config.sequences} sequence(s) of at least 2 frames (give fewer "
+            f"the replayed span of {config.sequence.trajectory}, {span.t0_s:.3f}-{span.t1_s:.3f} s ({span.why}), holds "
+            f"{total} {what}: too few for {config.sequence.sequences} sequence(s) of at least 2 frames (give fewer "
             "--sequences, a higher --rate or a longer --span)"
         )
-    return dataclasses.replace(config, frames=K, n=config.sequences * K, span=(span.t0_s, span.t1_s))
+    return config.replace(frames=K, n=config.sequence.sequences * K, span=(span.t0_s, span.t1_s))
 
 
 def planner_kind(config: RenderConfig) -> str:
-    assert config.trajectory is not None
-    return config.trajectory if config.trajectory in PLANNERS and config.trajectory != "file" else "file"
+    assert config.sequence.trajectory is not None
+    return (
+        config.sequence.trajectory
+        if config.sequence.trajectory in PLANNERS and config.sequence.trajectory != "file"
+        else "file"
+    )
 
 
 @dataclass
@@ -208,14 +232,14 @@ class SequenceSource:
             mesh.offset,
             planner_settings(config, intr, mesh),
             config.rig() if rig is None else rig,
-            ImuSettings.of(config.imu, config.imu_extrinsics, config.imu_noise),
+            ImuSettings.of(config.sensors.imu.rate_hz, config.sensors.imu.extrinsics, config.sensors.imu.noise),
             gsd=gsd_of(config, mesh, caster if checks is mesh else None),
             rolling=RollingShutter.of(effects_of(config), config.seed),
         )
 
     @property
     def frames(self) -> int:
-        return self.config.frames
+        return self.config.sequence.frames
 
     def units(self, indices: range) -> Iterator[range]:
         """Whole sequences: a shard holds whole ones, and one is rendered whole or not at all."""
@@ -226,7 +250,7 @@ class SequenceSource:
     def plan(self, sequence: int) -> tuple[FlightPlan, np.ndarray | None]:
         """The sequence's plan and its whole IMU record (noise carried frame to frame), made once."""
         if sequence not in self._plans:
-            accept = mesh_only(self.caster, self.intr) if self.config.precheck else None
+            accept = mesh_only(self.caster, self.intr) if self.config.search.precheck else None
             plan = PLANNERS[planner_kind(self.config)](self.settings, self.caster, self.config.seed, sequence, accept)
             self._plans[sequence] = (plan, self._imu_record(plan))
             while len(self._plans) > PLANS_KEPT:
@@ -253,8 +277,8 @@ class SequenceSource:
     def sun(self, sequence: int) -> np.ndarray:
         c = self.config
         rng = np.random.default_rng([c.seed, sequence, SUN_STREAM])
-        el = float(rng.uniform(20.0, 70.0)) if c.sun_elevation is None else float(c.sun_elevation)
-        az = float(rng.uniform(0.0, 360.0)) if c.sun_azimuth is None else float(c.sun_azimuth)
+        el = float(rng.uniform(20.0, 70.0)) if c.render.sun_elevation is None else float(c.render.sun_elevation)
+        az = float(rng.uniform(0.0, 360.0)) if c.render.sun_azimuth is None else float(c.render.sun_azimuth)
         return sun_vector(el, az)
 
     def first(self, index: int) -> FramePose:
@@ -279,7 +303,7 @@ class SequenceSource:
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
             depth = surface_depth(frame.depth)
-            if "flow" not in self.config.outputs:
+            if "flow" not in self.config.output.outputs:
                 return {pose.index: self._finish(self._frame(pose, plan, imu, frame, depth))}
             done: dict[int, dict[str, bytes]] = {}
             before = self._held.pop(pose.sequence, None)
@@ -385,15 +409,15 @@ def lidar_poses(plan: FlightPlan) -> Callable[[np.ndarray], np.ndarray]:
 
 def sequence_record(config: RenderConfig) -> dict[str, Any]:
     """What the manifest says of a sequence job."""
-    imu = ImuSettings.of(config.imu, config.imu_extrinsics, config.imu_noise)
+    imu = ImuSettings.of(config.sensors.imu.rate_hz, config.sensors.imu.extrinsics, config.sensors.imu.noise)
     return {
         "kind": "sequence",
         "sequence": {
-            "trajectory": config.trajectory,
-            "sequences": config.sequences,
-            "frames": config.frames,
-            "rate_hz": config.rate,
-            **({"at": "captures"} if config.at == "captures" else {}),
+            "trajectory": config.sequence.trajectory,
+            "sequences": config.sequence.sequences,
+            "frames": config.sequence.frames,
+            "rate_hz": config.sequence.rate,
+            **({"at": "captures"} if config.log.at == "captures" else {}),
         },
         **({"imu": imu.record()} if imu is not None else {}),
     }

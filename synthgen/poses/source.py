@@ -47,15 +47,15 @@ class PoseSource(Protocol[P]):
 
 def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     """The job's settings completed by its source (a flight's camera and shot count, a replay's frames)."""
-    if config.poses:
+    if config.twin.poses:
         return twin.configured(config, mesh)
-    if config.trajectory and config.trajectory not in TRAJECTORIES:
+    if config.sequence.trajectory and config.sequence.trajectory not in TRAJECTORIES:
         # A pose file or flight log: without --frames, its span's frames at --rate; then plan every sequence
         # now, so that a bad file (a missing topic, times running backwards, a flight off the mesh) is one
         # line before anything is written.
         config = replay_configured(config)
         source = SequenceSource.for_mesh(config, mesh)
-        for s in range(config.sequences):
+        for s in range(config.sequence.sequences):
             source.plan(s)
     return config  # a planned sequence's n: config.make_config; a replay's: replay_configured
 
@@ -64,9 +64,9 @@ def pose_source(config: RenderConfig, mesh: Mesh, rig: Rig) -> PoseSource[Any]:
     """The job's source, handed the job's rig: a flight's shots (``--poses``), sequences (``--trajectory``),
     else the random search."""
     source: PoseSource[Any]
-    if config.poses:
+    if config.twin.poses:
         source = twin.TwinSource(config, mesh, rig)
-    elif config.trajectory:
+    elif config.sequence.trajectory:
         source = SequenceSource.for_mesh(config, mesh, rig)
     else:
         source = PoseSearch.for_mesh(config, mesh, rig)

@@ -81,7 +81,7 @@ class PoseSearch:
 
     def new_rejections(self) -> Rejections:
         """A sample's counts: with a blur count only where ``--max-blur`` is given (else its JSON is as before)."""
-        return Rejections(blur=None if self.config.max_blur is None else 0)
+        return Rejections(blur=None if self.config.search.max_blur is None else 0)
 
     @property
     def rejected(self) -> int:
@@ -113,16 +113,16 @@ class PoseSearch:
         return lambda frame: {pose.index: encode_sample(pose, frame, intr, rej, offset, rig, caster)}
 
     def find(self, index: int, start: int, rej: Rejections) -> Pose:
-        for attempt in range(start, self.config.max_attempts):
+        for attempt in range(start, self.config.search.max_attempts):
             self.tried += 1
             pose = draw_candidate(self.config, self.xy_bounds, self.caster.surface_height, index, attempt)
             if pose is None:
                 rej.no_surface += 1
-            elif self.config.precheck and not sees_only_mesh(self.caster, pose, self.intr):
+            elif self.config.search.precheck and not sees_only_mesh(self.caster, pose, self.intr):
                 rej.precheck += 1
             elif self.gsd is not None:
                 gsd = self.gsd.of_view(pose.T_local_from_cam, self.intr)
-                limit = self.config.max_blur
+                limit = self.config.search.max_blur
                 if limit is not None and not (gsd.blur_ratio is not None and gsd.blur_ratio <= limit):
                     rej.blur = (rej.blur or 0) + 1
                     continue
@@ -132,8 +132,8 @@ class PoseSearch:
                 self.passed += 1
                 return pose
         rate = 100.0 * self.passed / max(self.tried, 1)
-        lo, hi = self.config.altitude
-        blur = f", {rej.blur} blurrier than --max-blur {self.config.max_blur:g}" if rej.blur is not None else ""
+        lo, hi = self.config.search.altitude
+        blur = f", {rej.blur} blurrier than --max-blur {self.config.search.max_blur:g}" if rej.blur is not None else ""
         hint = (
             f"the texture is too coarse for the camera at {lo:g} m: raise --altitude MIN or --max-blur (the dry "
             "run with --max-blur draws the ratio against altitude)"
@@ -141,7 +141,7 @@ class PoseSearch:
             else f"the mesh is probably too small for the camera footprint at {hi:g} m: lower --altitude MAX or --tilt"
         )
         raise SynthgenError(
-            f"no usable camera pose for sample {index} after {self.config.max_attempts} candidates "
+            f"no usable camera pose for sample {index} after {self.config.search.max_attempts} candidates "
             f"({rej.no_surface} had no surface below, {rej.precheck} saw past the mesh, {rej.render} rendered "
             f"background{blur}); {self.passed} of {self.tried} candidates passed so far ({rate:.2f}%). "
             f"{hint[0].upper()}{hint[1:]}"
@@ -159,12 +159,14 @@ def draw_candidate(
     rng = candidate_rng(config.seed, index, attempt)
     (x0, y0), (x1, y1) = xy_bounds
     xy = np.column_stack([rng.uniform(x0, x1, XY_DRAWS), rng.uniform(y0, y1, XY_DRAWS)])
-    lo, hi = config.altitude
+    lo, hi = config.search.altitude
     altitude = float(rng.uniform(lo, hi))
-    tx, ty = (float(v) for v in rng.uniform(-config.tilt, config.tilt, 2))
-    yaw = float(rng.uniform(-config.yaw, config.yaw))
-    sun_el = float(rng.uniform(20.0, 70.0)) if config.sun_elevation is None else float(config.sun_elevation)
-    sun_az = float(rng.uniform(0.0, 360.0)) if config.sun_azimuth is None else float(config.sun_azimuth)
+    tx, ty = (float(v) for v in rng.uniform(-config.search.tilt, config.search.tilt, 2))
+    yaw = float(rng.uniform(-config.search.yaw, config.search.yaw))
+    sun_el = (
+        float(rng.uniform(20.0, 70.0)) if config.render.sun_elevation is None else float(config.render.sun_elevation)
+    )
+    sun_az = float(rng.uniform(0.0, 360.0)) if config.render.sun_azimuth is None else float(config.render.sun_azimuth)
     ground = surface(xy)
     hits = np.flatnonzero(np.isfinite(ground))
     if len(hits) == 0:

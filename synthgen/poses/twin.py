@@ -67,20 +67,22 @@ class ShotPose:
 def read_flight(config: RenderConfig, mesh: Mesh, caster: RayCaster, report: bool = False) -> Reconstruction:
     """The reconstruction ``config.poses`` names, in the mesh's own coordinates (``caster``: the mesh's);
     ``report``: print how its sparse points fit the mesh (once per job)."""
-    assert config.poses is not None
+    assert config.twin.poses is not None
     placement = Placement(
         mesh,
         caster,
         mesh.offset,
-        config.crs,
-        config.crs_offset,
-        config.altitude_reference,
-        config.altitude_offset,
+        config.placement.crs,
+        config.placement.crs_offset,
+        config.placement.altitude_reference,
+        config.placement.altitude_offset,
         report,
     )
-    recon = read_poses(config.poses, mesh_caster=caster, mesh_offset=mesh.offset, report=report, placement=placement)
+    recon = read_poses(
+        config.twin.poses, mesh_caster=caster, mesh_offset=mesh.offset, report=report, placement=placement
+    )
     if not recon.shots:
-        raise SynthgenError(f"{config.poses}: the reconstruction holds no shots")
+        raise SynthgenError(f"{config.twin.poses}: the reconstruction holds no shots")
     return recon
 
 
@@ -116,10 +118,10 @@ def shot_cameras(recon: Reconstruction, width: int | None, height: int | None) -
 def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     """A flight job's settings with its camera and sample count filled in from the reconstruction."""
     recon = read_flight(config, mesh, RayCaster(mesh.vertices, mesh.faces), report=True)
-    camera = _calibration(shot_cameras(recon, config.width, config.height)[0], recon.shots[0].name)
+    camera = _calibration(shot_cameras(recon, config.camera.width, config.camera.height)[0], recon.shots[0].name)
     n = len(recon.shots) if config.n == 0 else config.n
     if n > len(recon.shots):
-        raise SynthgenError(f"--n {config.n}: {config.poses} holds only {len(recon.shots)} shots")
+        raise SynthgenError(f"--n {config.n}: {config.twin.poses} holds only {len(recon.shots)} shots")
     photos = [(s, photo_path(s, config)) for s in recon.shots[:n]]
     for shot, path in photos:
         if path is not None:
@@ -127,7 +129,7 @@ def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     missing = [s for s, path in photos if path is None]
     if missing:
         print(f"synthgen: warning: {missing_photos(missing, n, config)}", file=sys.stderr)
-    return dataclasses.replace(config, n=n, **camera.settings())
+    return config.replace(n=n, **camera.settings())
 
 
 def missing_photos(missing: list[Shot], n: int, config: RenderConfig) -> str:
@@ -136,22 +138,22 @@ def missing_photos(missing: list[Shot], n: int, config: RenderConfig) -> str:
     where = f"looked for {lookup.tried()}" if lookup is not None else "the source names no folder for its photos"
     return (
         f"{len(missing)} of {n} photos not found (first {missing[0].name}: {where}); those shots are rendered "
-        "without a photo" + ("" if config.images else ": give --images DIR")
+        "without a photo" + ("" if config.twin.images else ": give --images DIR")
     )
 
 
 def photo_lookup(shot: Shot, config: RenderConfig) -> PhotoLookup | None:
     """Where the shot's photo is looked for: in ``--images`` by its name (or its file name, when the name
     has folders), as it is or with a photo format added, when given; else where the source says."""
-    if not config.images:
+    if not config.twin.images:
         return shot.lookup
     names = tuple(dict.fromkeys([shot.name, Path(shot.name).name]))
-    return PhotoLookup(Path(config.images), names, PHOTO_FORMATS)
+    return PhotoLookup(Path(config.twin.images), names, PHOTO_FORMATS)
 
 
 def photo_path(shot: Shot, config: RenderConfig) -> Path | None:
     """The shot's photo (a JPEG, PNG or TIFF), where ``photo_lookup`` looks; None when it is not there."""
-    if config.images:
+    if config.twin.images:
         lookup = photo_lookup(shot, config)
         path = lookup.find() if lookup is not None else None
     else:
@@ -224,7 +226,7 @@ class TwinSource:
         self.caster = RayCaster(mesh.vertices, mesh.faces)
         recon = read_flight(config, mesh, self.caster)
         self.shots = recon.shots[: config.n]
-        self.cameras = shot_cameras(recon, config.width, config.height)[: config.n]
+        self.cameras = shot_cameras(recon, config.camera.width, config.camera.height)[: config.n]
         self.offset = mesh.offset
         self.rig = config.rig() if rig is None else rig
         self.gsd = gsd_of(config, mesh, self.caster)  # None unless --texture-gsd
@@ -232,8 +234,8 @@ class TwinSource:
         self.refine = config.refinement()
         self.refined: dict[int, Refinement] = {}  # a shot's finished refinement, until its frame is encoded
         self._photos: dict[int, Photo | None] = {}  # a refined shot's photo and its features, while it is refined
-        el = math.radians(config.sun_elevation if config.sun_elevation is not None else SUN_ELEVATION_DEG)
-        az = math.radians(config.sun_azimuth if config.sun_azimuth is not None else SUN_AZIMUTH_DEG)
+        el = math.radians(config.render.sun_elevation if config.render.sun_elevation is not None else SUN_ELEVATION_DEG)
+        az = math.radians(config.render.sun_azimuth if config.render.sun_azimuth is not None else SUN_AZIMUTH_DEG)
         self.sun = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
 
     def first(self, index: int) -> ShotPose:

@@ -24,7 +24,7 @@ def _render(out: Path, n: int, seed: int) -> Path:
     from synthgen.job.run import render
 
     render(
-        RenderConfig(mesh=str(DEMO_MESH), n=n, out=str(out), width=WIDTH, height=HEIGHT, seed=seed, shard_size=4),
+        RenderConfig.of(mesh=str(DEMO_MESH), n=n, out=str(out), width=WIDTH, height=HEIGHT, seed=seed, shard_size=4),
         progress=False,
     )
     return out
