@@ -20,6 +20,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_render(sub: Any) -> None:
+    from synthgen.sensors.groups import SensorsConfig  # each sensor's flags: its own
+
     p = sub.add_parser(
         "render",
         help="render a dataset from a mesh",
@@ -105,45 +107,10 @@ def _add_render(sub: Any) -> None:
         help="lens coefficients: radtan k1 k2 p1 p2 [k3 [k4 k5 k6]], equidistant k1 k2 k3 k4",
     )
     p.add_argument(
-        "--radar",
-        metavar="PRESET|FILE.yaml",
-        help="simulate the radar's returns for every sample (<key>.radar.npy): a preset (xwr18xx-aop, "
-        "xwr18xx-aop-short) or a model file; see docs/radar.md",
-    )
-    p.add_argument(
-        "--radar-extrinsics",
-        type=float,
-        nargs=16,
-        metavar="T",
-        help="with --radar: T_cam_from_radar, 16 numbers row-major (default: the paper's rig)",
-    )
-    p.add_argument(
         "--camera-effects",
         metavar="PRESET|FILE.yaml",
         help="a real camera's effects on the rgb member (exposure, white balance, vignetting, noise, response, "
         "blur, JPEG): a preset (flir-ffy-u3-16s2c, dji-mini-2) or a model file; see docs/camera-effects.md (off)",
-    )
-    p.add_argument(
-        "--lidar",
-        metavar="PRESET|FILE",
-        help="scan the mesh with a LiDAR for every sample (<key>.lidar.npy): a preset (os1-64, os1-128, "
-        "os0-128, vlp-16, livox-avia), an Ouster sensor metadata .json or a model .yaml; see docs/lidar.md",
-    )
-    p.add_argument(
-        "--lidar-extrinsics",
-        type=float,
-        nargs=16,
-        metavar="T",
-        help="with --lidar: T_cam_from_lidar, 16 numbers row-major (default: LiDAR x along the optical axis, "
-        "spin axis up the image)",
-    )
-    p.add_argument(
-        "--sensor",
-        dest="sensors",
-        action="append",
-        metavar="MODULE:CLASS",
-        help="a sensor of your own, by its import path: its members are written with every sample "
-        "(repeatable); see docs/developing.md, Adding a sensor",
     )
     p.add_argument(
         "--outputs",
@@ -177,15 +144,8 @@ def _add_render(sub: Any) -> None:
     )
     s.add_argument("--flight-speed", type=float, metavar="MPS", help="survey (8) and orbit (5) speed, m/s")
     s.add_argument("--orbit-radius", type=float, metavar="M", help="orbit radius (30)")
-    s.add_argument("--imu", type=float, metavar="HZ", help="IMU samples per second: <key>.imu.npy (off)")
-    s.add_argument(
-        "--imu-extrinsics",
-        type=float,
-        nargs=16,
-        metavar="T",
-        help="T_cam_from_imu, 16 numbers row-major (default identity)",
-    )
-    s.add_argument("--imu-noise", metavar="IMU.yaml", help="Kalibr's imu.yaml: white noise and bias random walks")
+    sensors = p.add_argument_group("sensors", "beside the camera, their members with every frame")
+    SensorsConfig.add_arguments(sensors, s)  # each sensor's own flags (some among the sequences')
     g = p.add_argument_group("flight logs", "--trajectory FILE.ulg / a ROS bag / MCAP: see docs/replay.md")
     g.add_argument("--topic", metavar="TOPIC", help="the bag's pose topic (PoseStamped, Odometry or tf)")
     g.add_argument("--frame", metavar="FRAME", help="with a tf topic: the child frame to follow (e.g. base_link)")

@@ -6,10 +6,9 @@ manifest is enough to reproduce the dataset and to refuse mixing two different o
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -17,10 +16,9 @@ from synthgen.camera.camfx import CameraEffects, load_effects
 from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.errors import SynthgenError
 from synthgen.mesh.geodesy import ALTITUDE_REFERENCES
-from synthgen.sensors import lidar, radar
-from synthgen.sensors.lidar import LidarModel
-from synthgen.sensors.lidar import load_model as load_lidar_model
-from synthgen.sensors.radar import RadarModel, load_model
+from synthgen.sensors.context import JobFacts
+from synthgen.sensors.groups import SensorsConfig
+from synthgen.settings import Group, build, group, paths, tuple_settings
 from synthgen.yamlfile import read_yaml
 
 if TYPE_CHECKING:
@@ -52,9 +50,6 @@ SEQUENCE_SETTINGS = (
     "flight_height",
     "flight_speed",
     "orbit_radius",
-    "imu",
-    "imu_extrinsics",
-    "imu_noise",
 )
 # What only a sequence flown from a flight log uses: left out of the record where not given, so that
 # the records of other sequence jobs stay as they were.
@@ -69,23 +64,8 @@ REPLAY_SETTINGS = ("span", "strict")
 PLACEMENT_SETTINGS = ("crs", "crs_offset", "altitude_reference", "altitude_offset")
 
 
-G = TypeVar("G", bound="_Group")
-
-
-class _Group:
-    """A group of settings: a frozen dataclass whose fields are flat settings (their flat key: ``KEYS``, or the
-    field's own name) or groups themselves (fields made by ``group()``)."""
-
-    KEYS: ClassVar[dict[str, str]] = {}  # field -> its flat key (the CLI's, YAML's and the record's), where they differ
-
-
-def group(cls: type[G]) -> G:
-    """A field holding a group of settings, its defaults by default."""
-    return field(default_factory=cls, metadata={"group": cls})
-
-
 @dataclass(frozen=True)
-class CameraConfig(_Group):
+class CameraConfig(Group):
     """The camera: its size, pinhole, lens and effects. ``None`` intrinsics mean "the paper's camera"."""
 
     KEYS: ClassVar[dict[str, str]] = {"effects": "camera_effects"}
@@ -102,7 +82,7 @@ class CameraConfig(_Group):
 
 
 @dataclass(frozen=True)
-class RenderingConfig(_Group):
+class RenderingConfig(Group):
     """How Cycles renders: samples, shading, the sun, the device."""
 
     samples: int = 1
@@ -113,7 +93,7 @@ class RenderingConfig(_Group):
 
 
 @dataclass(frozen=True)
-class OutputConfig(_Group):
+class OutputConfig(Group):
     """What a sample holds and how the dataset is cut into shards."""
 
     outputs: tuple[str, ...] = DEFAULT_OUTPUTS  # rgb and depth, plus normal (surface normals, camera frame), flow
@@ -124,7 +104,7 @@ class OutputConfig(_Group):
 
 
 @dataclass(frozen=True)
-class SearchConfig(_Group):
+class SearchConfig(Group):
     """Random still poses (the paper's search): the envelope and the search's budget."""
 
     altitude: tuple[float, float] = (1.0, 51.0)  # metres above the uppermost surface below the camera
@@ -136,7 +116,7 @@ class SearchConfig(_Group):
 
 
 @dataclass(frozen=True)
-class TwinConfig(_Group):
+class TwinConfig(Group):
     """A real flight's shots (``--poses``), their photos, and each shot registered to its photo."""
 
     poses: str | None = None  # a real flight's reconstruction: render its shots instead of random poses
@@ -147,7 +127,7 @@ class TwinConfig(_Group):
 
 
 @dataclass(frozen=True)
-class PlacementConfig(_Group):
+class PlacementConfig(Group):
     """A photo folder's GPS or a flight log on the mesh (each None: left out of the record): the mesh's CRS and
     origin (default: its sidecars), which altitude (absolute: EXIF GPSAltitude; relative: DJI's
     RelativeAltitude above the take-off point), and metres added to it."""
@@ -159,7 +139,7 @@ class PlacementConfig(_Group):
 
 
 @dataclass(frozen=True)
-class SequenceConfig(_Group):
+class SequenceConfig(Group):
     """Sequences instead of stills: the trajectory, how many frames at which rate, and the planners' bounds."""
 
     trajectory: str | None = None  # random | survey | orbit | a TUM / timed CSV file or flight log
@@ -175,7 +155,7 @@ class SequenceConfig(_Group):
 
 
 @dataclass(frozen=True)
-class LogConfig(_Group):
+class LogConfig(Group):
     """A flight log or pose file as the trajectory (PX4 ULog, ROS 1/2 bag, MCAP; see docs/replay.md)."""
 
     topic: str | None = None  # the bag's pose topic (PoseStamped, Odometry, TFMessage)
@@ -192,51 +172,7 @@ class LogConfig(_Group):
 
 
 @dataclass(frozen=True)
-class RadarConfig(_Group):
-    """A simulated radar: its model (a preset or YAML file) and T_cam_from_radar (16 numbers row-major)."""
-
-    KEYS: ClassVar[dict[str, str]] = {"model": "radar", "extrinsics": "radar_extrinsics"}
-
-    model: str | None = None  # None: no radar
-    extrinsics: tuple[float, ...] | None = None  # None: the rig's default mount
-
-
-@dataclass(frozen=True)
-class LidarConfig(_Group):
-    """A simulated LiDAR: a preset, Ouster metadata .json or model .yaml, and T_cam_from_lidar."""
-
-    KEYS: ClassVar[dict[str, str]] = {"model": "lidar", "extrinsics": "lidar_extrinsics"}
-
-    model: str | None = None  # None: no LiDAR
-    extrinsics: tuple[float, ...] | None = None  # None: the default mount
-
-
-@dataclass(frozen=True)
-class ImuConfig(_Group):
-    """An IMU (sequences): its rate, T_cam_from_imu and a Kalibr imu.yaml of its noise."""
-
-    KEYS: ClassVar[dict[str, str]] = {"rate_hz": "imu", "extrinsics": "imu_extrinsics", "noise": "imu_noise"}
-
-    rate_hz: float | None = None  # samples per second (<key>.imu.npy); None: no IMU
-    extrinsics: tuple[float, ...] | None = None  # None: identity
-    noise: str | None = None  # white noise and bias random walks
-
-
-@dataclass(frozen=True)
-class SensorsConfig(_Group):
-    """The rig's sensors beside the camera: synthgen's own, and those declared outside the package."""
-
-    KEYS: ClassVar[dict[str, str]] = {"plugins": "sensors"}
-
-    radar: RadarConfig = group(RadarConfig)
-    lidar: LidarConfig = group(LidarConfig)
-    imu: ImuConfig = group(ImuConfig)
-    # By import path (MODULE:CLASS, synthgen.sensors.plugins); left out of the record while none is given.
-    plugins: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class RenderConfig(_Group):
+class RenderConfig(Group):
     """Settings of one ``synthgen render`` job, in groups. ``RenderConfig.of(mesh=..., n=100, out=...)`` builds one
     from flat settings (the names of the CLI's flags, of a ``--config`` YAML and of the recorded settings);
     ``config.replace(width=320)`` changes some of them."""
@@ -258,14 +194,14 @@ class RenderConfig(_Group):
 
     @classmethod
     def of(cls, **settings: Any) -> RenderConfig:
-        """From flat settings (``width=320, radar="awr1843"``); TypeError for a name that is no setting."""
+        """From flat settings (``width=320, shading="lit"``); TypeError for a name that is no setting."""
         unknown = sorted(set(settings) - set(FLAT))
         if unknown:
             raise TypeError(f"unexpected setting(s) {', '.join(map(repr, unknown))}")
         missing = [name for name in ("mesh", "n", "out") if name not in settings]
         if missing:
             raise TypeError(f"missing required setting(s) {', '.join(map(repr, missing))}")
-        return _build(cls, settings)
+        return build(cls, settings)
 
     def flat(self) -> dict[str, Any]:
         """The settings by their flat names, values as held (tuples)."""
@@ -289,7 +225,7 @@ class RenderConfig(_Group):
         unknown = sorted(set(changes) - set(FLAT))
         if unknown:
             raise TypeError(f"unexpected setting(s) {', '.join(map(repr, unknown))}")
-        return _build(RenderConfig, {**self.flat(), **changes})
+        return build(RenderConfig, {**self.flat(), **changes})
 
     def resolved(self) -> RenderConfig:
         """The same settings with the camera's defaults filled in (what the manifest records)."""
@@ -354,34 +290,19 @@ class RenderConfig(_Group):
             raise SynthgenError(f"max_attempts must be at least 1, got {self.search.max_attempts}")
         if self.render.sun_elevation is not None and not (0 < self.render.sun_elevation <= 90):
             raise SynthgenError(f"sun_elevation must be in (0, 90] degrees, got {self.render.sun_elevation:g}")
-        radar_of(self)  # the model's file and the extrinsics
-        self._validate_rolling_shutter(effects_of(self))
+        effects = effects_of(self)
+        self._validate_rolling_shutter(effects)
         self._validate_placement()
-        lidar_of(self)
         self._validate_blur()
         self._validate_sequence()
-        self._validate_sensors()
+        self.sensors.check(self._facts(effects))  # each sensor's model, mount and files, then --sensor's
         if self.refinement() is not None and not self.twin.poses:
             raise SynthgenError(
                 "--refine-poses registers a twin's shots to their photos: it needs --poses (a flight with photos)"
             )
 
-    def _validate_sensors(self) -> None:
-        """--sensor MODULE:CLASS: each importable and a sensor, none given twice, keys apart."""
-        if not (
-            isinstance(self.sensors.plugins, (tuple, list)) and all(isinstance(s, str) for s in self.sensors.plugins)
-        ):
-            raise SynthgenError(f"--sensor takes MODULE:CLASS import paths, got {self.sensors.plugins!r}")
-        if not self.sensors.plugins:
-            return
-        from synthgen.sensors.plugins import load_sensor  # the channel table (OpenCV): only for a job that has one
-
-        keys: dict[str, str] = {}
-        for spec in self.sensors.plugins:
-            key = load_sensor(spec).key
-            if key in keys:
-                raise SynthgenError(f"--sensor {spec}: its key {key!r} is {keys[key]}'s too")
-            keys[key] = spec
+    def _facts(self, effects: CameraEffects | None) -> JobFacts:
+        return JobFacts(effects=effects, sequence=self.sequence.trajectory is not None)
 
     def _validate_blur(self) -> None:
         max_blur = self.search.max_blur
@@ -403,11 +324,6 @@ class RenderConfig(_Group):
             raise SynthgenError(
                 f"--outputs flow assumes one camera pose per frame, but camera effects {effects.name} have a rolling "
                 "shutter (readout_time_s): leave flow out or the readout"
-            )
-        if self.sensors.radar.model is not None:
-            raise SynthgenError(
-                f"--radar reads each frame's depth as seen from one pose, but camera effects {effects.name} have a "
-                "rolling shutter (readout_time_s): leave the radar out or the readout"
             )
 
     def _validate_placement(self) -> None:
@@ -447,11 +363,6 @@ class RenderConfig(_Group):
                     "--outputs flow needs a sequence: give --trajectory KIND --frames K (flow goes "
                     "from each frame to the next of its sequence)"
                 )
-            asked = [
-                f"--{k.replace('_', '-')}" for k in ("imu", "imu_extrinsics", "imu_noise") if self.get(k) is not None
-            ]
-            if asked:
-                raise SynthgenError(f"{', '.join(asked)} needs a sequence: give --trajectory KIND --frames K")
             self._validate_replay()
             return
         if self.twin.poses:
@@ -497,18 +408,6 @@ class RenderConfig(_Group):
                 raise SynthgenError(f"--{name.replace('_', '-')} must be positive ({unit}), got {value:g}")
         if self.sequence.flight_speed is not None and not self.sequence.flight_speed > 0:
             raise SynthgenError(f"--flight-speed must be positive (m/s), got {self.sequence.flight_speed:g}")
-        if self.sensors.imu.rate_hz is not None and not (
-            self.sensors.imu.rate_hz > 0 and np.isfinite(self.sensors.imu.rate_hz)
-        ):
-            raise SynthgenError(f"--imu must be a positive rate (samples per second), got {self.sensors.imu.rate_hz:g}")
-        if self.sensors.imu.rate_hz is None and (
-            self.sensors.imu.extrinsics is not None or self.sensors.imu.noise is not None
-        ):
-            raise SynthgenError("--imu-extrinsics and --imu-noise need --imu HZ")
-        if self.sensors.imu.rate_hz is not None:  # its mount and its noise file, read before the output folder is made
-            from synthgen.sensors.imu import ImuSettings  # scipy's splines: imported only for a job with an IMU
-
-            ImuSettings.of(self.sensors.imu.rate_hz, self.sensors.imu.extrinsics, self.sensors.imu.noise)
 
     def _validate_replay(self) -> None:
         """--span and --strict: for a replay only, the span two times in order."""
@@ -559,20 +458,12 @@ class RenderConfig(_Group):
 
     def rig(self) -> Rig:
         """The job's camera effects and sensors (``synthgen.sensors.rig``), checked: synthgen's own that the
-        settings ask for (radar, then LiDAR), then the ones declared outside (``--sensor``), in order."""
-        from synthgen.sensors.rig import Rig, SimulatedCamera, SimulatedLidar, SimulatedRadar  # OpenCV's codecs
+        settings ask for (``SensorsConfig``'s order), then the ones declared outside (``--sensor``), in order."""
+        from synthgen.sensors.rig import Rig, SimulatedCamera  # OpenCV's codecs
 
-        radar, lidar, effects = radar_of(self), lidar_of(self), effects_of(self)
-        own = [
-            None if radar is None else SimulatedRadar(radar[0], radar[1], self.seed),
-            None if lidar is None else SimulatedLidar(lidar[0], lidar[1], self.seed),
-        ]
-        if self.sensors.plugins:
-            from synthgen.sensors.plugins import load_sensor
-
-            own += [load_sensor(spec).of(self) for spec in self.sensors.plugins]
+        effects = effects_of(self)
         camera = None if effects is None else SimulatedCamera(effects, self.seed)
-        return Rig(camera, tuple(s for s in own if s is not None))
+        return Rig(camera, self.sensors.sensors(self))
 
     def to_dict(self) -> dict[str, Any]:
         """The settings by their flat names, as JSON holds them (lists for tuples)."""
@@ -602,8 +493,6 @@ class RenderConfig(_Group):
                 d.pop(key)
         if not d.get("strict"):  # the default: jobs made before --strict existed keep their records
             d.pop("strict")
-        if not d["sensors"]:  # a job with only synthgen's own sensors: the record it had before plugins
-            d.pop("sensors")
         if not d["texture_gsd"]:  # datasets that do not record it keep the records they had before
             d.pop("texture_gsd")
         refine = self.refinement()
@@ -612,67 +501,19 @@ class RenderConfig(_Group):
             d.pop("refine_poses")
         else:
             d["refine_max"] = [refine.max_m, refine.max_deg]
-        radar = radar_of(self)
-        if radar is None:
-            d.pop("radar")
-            d.pop("radar_extrinsics")
-        else:  # what the returns depend on: the model's numbers, not the name of its file
-            d["radar"], d["radar_extrinsics"] = radar[0].as_dict(), radar[1].ravel().tolist()
         effects = effects_of(self)
         if effects is None:  # an ideal camera: the record of datasets made before camera effects
             d.pop("camera_effects")
         else:
             d["camera_effects"] = effects.as_dict()
-        lidar = lidar_of(self)
-        if lidar is None:  # datasets without a LiDAR keep the records they had before it existed
-            d.pop("lidar")
-            d.pop("lidar_extrinsics")
-        else:
-            d["lidar"], d["lidar_extrinsics"] = lidar[0].as_dict(), lidar[1].ravel().tolist()
+        self.sensors.record(d, self._facts(effects))  # each sensor's entries, none while it is off
         return d
 
 
-def _paths(cls: type[_Group], path: tuple[str, ...] = ()) -> dict[str, tuple[str, ...]]:
-    """Each flat setting of a group -> its path of field names."""
-    out: dict[str, tuple[str, ...]] = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-        inner = f.metadata.get("group")
-        if inner is not None:
-            out.update(_paths(inner, (*path, f.name)))
-        else:
-            out[cls.KEYS.get(f.name, f.name)] = (*path, f.name)
-    return out
-
-
-def _build(cls: type[G], settings: dict[str, Any]) -> G:
-    """A group from flat settings: those it holds, its defaults for the rest."""
-    kwargs: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-        inner = f.metadata.get("group")
-        key = cls.KEYS.get(f.name, f.name)
-        if inner is not None:
-            kwargs[f.name] = _build(inner, settings)
-        elif key in settings:
-            kwargs[f.name] = settings[key]
-    return cls(**kwargs)
-
-
 # Every setting's flat name (the CLI's flags, a --config YAML's keys, the recorded settings) -> its path.
-FLAT: dict[str, tuple[str, ...]] = _paths(RenderConfig)
-# Settings that a YAML file gives as lists and RenderConfig holds as tuples.
-TUPLE_SETTINGS = (
-    "altitude",
-    "distortion",
-    "radar_extrinsics",
-    "imu_extrinsics",
-    "crs_offset",
-    "anchor",
-    "camera_mount",
-    "lidar_extrinsics",
-    "refine_max",
-    "span",
-    "sensors",
-)
+FLAT: dict[str, tuple[str, ...]] = paths(RenderConfig)
+# Settings that a YAML file gives as lists and RenderConfig holds as tuples (``outputs`` apart: it parses).
+TUPLE_SETTINGS = tuple(k for k in tuple_settings(RenderConfig) if k != "outputs")
 
 
 def _check_outputs(outputs: object) -> None:
@@ -708,27 +549,9 @@ def checked(config: RenderConfig) -> RenderConfig:
     return config.resolved()
 
 
-def radar_of(config: RenderConfig) -> tuple[RadarModel, np.ndarray] | None:
-    """The radar model and T_cam_from_radar a job simulates with (None: no radar), checked."""
-    if config.sensors.radar.model is None:
-        if config.sensors.radar.extrinsics is not None:
-            raise SynthgenError("--radar-extrinsics needs --radar PRESET|FILE.yaml")
-        return None
-    return load_model(config.sensors.radar.model), radar.MOUNT.T_cam_from_sensor(config.sensors.radar.extrinsics)
-
-
 def effects_of(config: RenderConfig) -> CameraEffects | None:
     """The camera effects a job applies to its RGB (None: the ideal camera, bytes as rendered), checked."""
     return None if config.camera.effects is None else load_effects(config.camera.effects)
-
-
-def lidar_of(config: RenderConfig) -> tuple[LidarModel, np.ndarray] | None:
-    """The LiDAR model and T_cam_from_lidar a job scans with (None: no LiDAR), checked."""
-    if config.sensors.lidar.model is None:
-        if config.sensors.lidar.extrinsics is not None:
-            raise SynthgenError("--lidar-extrinsics needs --lidar PRESET|FILE")
-        return None
-    return load_lidar_model(config.sensors.lidar.model), lidar.MOUNT.T_cam_from_sensor(config.sensors.lidar.extrinsics)
 
 
 def intrinsics_of(config: RenderConfig) -> Intrinsics:

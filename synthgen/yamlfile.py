@@ -1,4 +1,4 @@
-"""Reading a user's YAML file (a job's settings, a radar model) with one-line errors."""
+"""Reading a user's YAML file (a job's settings, a sensor's model) with one-line errors."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from synthgen.errors import SynthgenError
 
 def read_yaml(path: str | Path, what: str) -> Any:
     """The file's content, or a one-line SynthgenError naming ``what`` it is ("config file") and the fault."""
-    import yaml  # here: the numpy-only radar model imports without PyYAML until a file is read
+    import yaml  # here: the numpy-only sensor models import without PyYAML until a file is read
 
     try:
         return yaml.safe_load(Path(path).read_text())

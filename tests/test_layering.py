@@ -107,6 +107,7 @@ ROOMS = [
             "synthgen.files",
             "synthgen.yamlfile",
             "synthgen.rigid",
+            "synthgen.settings",
             "synthgen.blender",
         ),
     ),

@@ -320,19 +320,21 @@ def test_without_embree_the_scan_is_the_same(terrain, monkeypatch):
 
 
 def test_a_config_file_names_the_lidar_and_its_extrinsics(tmp_path):
-    from synthgen.config import RenderConfig, lidar_of, load_yaml
+    from synthgen.config import RenderConfig, load_yaml
 
     T = np.eye(4)
     T[:3, 3] = [0.1, 0.0, -0.05]
     path = tmp_path / "job.yaml"
     path.write_text(f"lidar: OS0-128\nlidar-extrinsics: {T.ravel().tolist()}\n")
     config = RenderConfig.of(mesh="m.obj", n=1, out="o", **load_yaml(path))
-    model, T_cam_from_lidar = lidar_of(config)
+    loaded = config.sensors.lidar.load()
+    assert loaded is not None
+    model, T_cam_from_lidar = loaded
     assert model is lidar.PRESETS["os0-128"] and np.array_equal(T_cam_from_lidar, T)
     assert config.dataset_settings()["lidar_extrinsics"] == T.ravel().tolist()
     path.write_text("lidar: vlp-16\nlidar_extrinsics: [1, 0, 0]\n")
     with pytest.raises(SynthgenError) as exc:
-        lidar_of(RenderConfig.of(mesh="m.obj", n=1, out="o", **load_yaml(path)))
+        RenderConfig.of(mesh="m.obj", n=1, out="o", **load_yaml(path)).sensors.lidar.load()
     assert "takes the 16 numbers" in _one_line(exc)
 
 

@@ -302,6 +302,7 @@ def test_the_module_needs_only_numpy_and_the_camera_model():
         "synthgen.camera.model",
         "synthgen.errors",
         "synthgen.sensors.mount",  # numpy and the rigidity check
+        "synthgen.settings",  # the standard library's dataclasses only
         "synthgen.yamlfile",
     }
     yamlfile = ast.parse((Path(__file__).resolve().parents[1] / "synthgen" / "yamlfile.py").read_text())

@@ -25,7 +25,7 @@ camera would have written, in this order (each step optional):
    lossless PNG of the JPEG-decoded pixels.
 
 Every parameter is a value or a ``[lo, hi]`` range drawn uniformly per sample from the sample's own
-stream, ``default_rng([seed, index, 0, CAMFX_STREAM])`` (the radar's scheme), so a dataset stays the same
+stream, ``default_rng([seed, index, 0, CAMFX_STREAM])`` (every sensor's scheme), so a dataset stays the same
 whatever the workers; every drawn value goes into the sample's JSON (``camera_effects``).
 """
 

@@ -37,9 +37,6 @@ from synthgen.dataset.card import WDS_KEYS, shard_suffixes
 from synthgen.dataset.members import BY_SUFFIX
 from synthgen.dataset.reader import open_dataset
 
-# rows of what width, of what type
-NPY_COLUMNS = {"radar.npy": (5, np.float32), "lidar.npy": (7, np.float32), "imu.npy": (7, np.float64)}
-
 
 def features(root: str | Path, decode_images: bool = False) -> Any:
     """``datasets.Features`` of the dataset at ``root`` (its card's), images kept as bytes unless ``decode_images``
@@ -70,8 +67,9 @@ def decode_member(suffix: str, value: Any) -> Any:
     """One column's value as synthgen's reader decodes that member (None stays None)."""
     if value is None or suffix not in BY_SUFFIX:
         return value
-    if suffix in NPY_COLUMNS:
-        width, dtype = NPY_COLUMNS[suffix]
+    table = BY_SUFFIX[suffix].table  # rows of what width, of what type
+    if table is not None:
+        width, dtype = table
         return np.asarray(value, dtype=dtype).reshape(-1, width)
     if suffix == "json":
         return value

@@ -209,6 +209,8 @@ class Channel:
     # PNG and JPEG as images, the EXRs as bytes (``synthgen.dataset.hf.decode`` decodes them), .npy as the
     # nested lists ``datasets`` makes.
     feature: Mapping[str, Any] = field(default_factory=lambda: BINARY)
+    # A table (.npy of N rows): its row width and dtype, which a reader of the Hub's nested lists restores.
+    table: tuple[int, type[np.generic]] | None = None
 
     @property
     def image(self) -> bool:
@@ -277,6 +279,7 @@ MEMBERS: tuple[Channel, ...] = (
         source="host:radar.simulate from depth + normal + the rig's extrinsics",
         asked_by="--radar MODEL",
         feature={"list": {"list": "float32"}},
+        table=(5, np.float32),
     ),
     Channel(
         "lidar",
@@ -289,6 +292,7 @@ MEMBERS: tuple[Channel, ...] = (
         source="host:lidar.scan of the mesh from the pose (swept in sequences) + the LiDAR's extrinsics",
         asked_by="--lidar MODEL",
         feature={"list": {"list": "float32"}},
+        table=(7, np.float32),
     ),
     Channel(
         "flow",
@@ -346,6 +350,7 @@ MEMBERS: tuple[Channel, ...] = (
         source="host:imu.imu_samples from the trajectory's analytic derivatives",
         asked_by="--trajectory ... --imu HZ",
         feature={"list": {"list": "float64"}},
+        table=(7, np.float64),
     ),
     Channel(
         "photo",

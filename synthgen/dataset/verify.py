@@ -125,7 +125,7 @@ def verify(root: str | Path) -> tuple[list[str], int]:
     K = np.asarray(manifest["camera"]["K"])
     W, H = manifest["camera"]["width"], manifest["camera"]["height"]
     # Members the job's outputs promise every sample (datasets of the default outputs record none), the
-    # simulated sensors its settings name (--radar, --lidar: a setting of the member's name) and the sensors
+    # simulated sensors its settings name (each by a setting of its member's name) and the sensors
     # declared outside the package whose record the manifest holds (under the sensor's key).
     promised = [
         m.suffix

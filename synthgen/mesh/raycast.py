@@ -45,7 +45,7 @@ class RayCaster:
     @functools.cached_property
     def _planes(self) -> tuple[np.ndarray, np.ndarray]:
         """(unit normal, first vertex) of every triangle, float64: made on the first query that needs them
-        (a LiDAR's), so the pose checks of a job without one never hold them."""
+        (a sensor that casts its own rays), so the pose checks of a job without one never hold them."""
         tm = self._mesh
         return np.asarray(tm.face_normals, dtype=np.float64), np.asarray(tm.triangles[:, 0, :], dtype=np.float64)
 

@@ -5,7 +5,7 @@ A job of S sequences of K frames renders samples ``[sK, (s+1)K)`` for sequence s
 comes from ``synthgen.poses.planners`` with that key, so workers, Ray and SLURM parts render the same
 bytes. Since the scene is static, what moves with the camera follows from the plan and the
 rendered depth on the host: optical flow to the next frame (``synthgen.sensors.flow``), the IMU along the
-trajectory's analytic derivatives (``synthgen.sensors.imu``), radar returns per frame as for stills. A frame's
+trajectory's analytic derivatives (``synthgen.sensors.imu``), the rig's sensors per frame as for stills. A frame's
 flow waits for the next frame's depth; it is then computed and encoded (its EXR's ZIP compression is
 most of its cost) on a thread of its own beside the next frame's members, on the writer thread while
 Blender renders the frame after: the same bytes as one after the other (``FLOW_BESIDE``).
@@ -232,7 +232,7 @@ class SequenceSource:
             mesh.offset,
             planner_settings(config, intr, mesh),
             config.rig() if rig is None else rig,
-            ImuSettings.of(config.sensors.imu.rate_hz, config.sensors.imu.extrinsics, config.sensors.imu.noise),
+            config.sensors.imu.settings(),
             gsd=gsd_of(config, mesh, caster if checks is mesh else None),
             rolling=RollingShutter.of(effects_of(config), config.seed),
         )
@@ -356,9 +356,9 @@ class SequenceSource:
         motion = None  # motion blur: the trajectory around the frame's instant
         if camera is not None and camera.effects.moves:
             motion = along_trajectory(plan.trajectory, pose.t_s)
-        # What sweeps over time (a LiDAR's columns) is seen from the pose at its own time, carried on past the
+        # What sweeps over time (a scanning sensor's columns) is seen from the pose at its own time, carried on past the
         # plan's ends.
-        T_at = lidar_poses(plan) if self.rig.scans_mesh else None
+        T_at = swept_poses(plan) if self.rig.scans_mesh else None
         seen = Capture(pose.index, frame, depth, self.intr, pose.T_local_from_cam, self.caster, T_at, pose.t_s, motion)
         members, extra = self.rig.frame_members(seen)
         t = np.array([pose.t_s])
@@ -400,8 +400,8 @@ class SequenceSource:
         return {**held.members, **encoded({"json": held.meta})}
 
 
-def lidar_poses(plan: FlightPlan) -> Callable[[np.ndarray], np.ndarray]:
-    """A swept LiDAR's pose at absolute times: the trajectory's, and past its ends the end's pose moving on at
+def swept_poses(plan: FlightPlan) -> Callable[[np.ndarray], np.ndarray]:
+    """A swept sensor's pose at absolute times: the trajectory's, and past its ends the end's pose moving on at
     the end's velocity and angular velocity (``T_from_cam_extrapolated``, as the camera's exposure does)."""
     trajectory = plan.trajectory
     return lambda t: T_from_cam_extrapolated(trajectory, t)
@@ -409,7 +409,7 @@ def lidar_poses(plan: FlightPlan) -> Callable[[np.ndarray], np.ndarray]:
 
 def sequence_record(config: RenderConfig) -> dict[str, Any]:
     """What the manifest says of a sequence job."""
-    imu = ImuSettings.of(config.sensors.imu.rate_hz, config.sensors.imu.extrinsics, config.sensors.imu.noise)
+    imu = config.sensors.imu.settings()
     return {
         "kind": "sequence",
         "sequence": {

@@ -21,15 +21,21 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from synthgen.camera.trajectory import Trajectory, vector_cam_from_world, vector_world_from_cam
 from synthgen.errors import SynthgenError
 from synthgen.rigid import check_rigid
 from synthgen.sensors.mount import Mount
+from synthgen.settings import Group, flag
 from synthgen.yamlfile import read_yaml
+
+if TYPE_CHECKING:
+    import argparse
+
+    from synthgen.camera.trajectory import Trajectory
+    from synthgen.sensors.context import JobFacts
 
 STANDARD_GRAVITY_MPS2 = 9.80665
 GRID_TOL = 1e-9  # in sample periods: a sample this close to a window's end counts as on it
@@ -50,6 +56,8 @@ def imu_kinematics(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R_world_from_imu (N, 3, 3), a_imu_world (N, 3) m/s^2, omega_imu (N, 3) rad/s in IMU axes) at the times,
     from the trajectory's analytic derivatives."""
+    from synthgen.camera.trajectory import vector_world_from_cam  # scipy's splines: for a job with an IMU only
+
     T = check_rigid(T_cam_from_imu, "T_cam_from_imu")
     R_ci, r_cam = T[:3, :3], T[:3, 3]
     R_wc = trajectory.R_from_cam(times_s)
@@ -65,6 +73,8 @@ def specific_force_imu(
     R_world_from_imu: np.ndarray, a_imu_world: np.ndarray, gravity_mps2: float = STANDARD_GRAVITY_MPS2
 ) -> np.ndarray:
     """f = R_imu_from_world (a - g_world), g_world = (0, 0, -gravity): (N, 3) m/s^2 in IMU axes."""
+    from synthgen.camera.trajectory import vector_cam_from_world
+
     return vector_cam_from_world(R_world_from_imu, a_imu_world + np.array([0.0, 0.0, gravity_mps2]))
 
 
@@ -189,6 +199,59 @@ class ImuSettings:
             "noise": noise,
             **IMU_CONVENTION,
         }
+
+
+@dataclass(frozen=True)
+class ImuConfig(Group):
+    """A job's IMU settings (sequences): its rate, T_cam_from_imu and a Kalibr imu.yaml of its noise."""
+
+    KEYS: ClassVar[dict[str, str]] = {"rate_hz": "imu", "extrinsics": "imu_extrinsics", "noise": "imu_noise"}
+    SEQUENCES_ONLY: ClassVar[bool] = True  # its flags among the sequences'
+
+    rate_hz: float | None = None  # samples per second (<key>.imu.npy); None: no IMU
+    extrinsics: tuple[float, ...] | None = None  # None: identity
+    noise: str | None = None  # white noise and bias random walks
+
+    @staticmethod
+    def add_arguments(p: argparse._ActionsContainer) -> None:
+        p.add_argument("--imu", type=float, metavar="HZ", help="IMU samples per second: <key>.imu.npy (off)")
+        p.add_argument(
+            "--imu-extrinsics",
+            type=float,
+            nargs=16,
+            metavar="T",
+            help="T_cam_from_imu, 16 numbers row-major (default identity)",
+        )
+        p.add_argument("--imu-noise", metavar="IMU.yaml", help="Kalibr's imu.yaml: white noise and bias random walks")
+
+    def check(self, job: JobFacts) -> None:
+        """Only in a sequence; a positive rate; its mount and its noise file, read before the output folder is
+        made."""
+        given = [flag(self.KEYS[k]) for k in ("rate_hz", "extrinsics", "noise") if getattr(self, k) is not None]
+        if not job.sequence:
+            if given:
+                raise SynthgenError(f"{', '.join(given)} needs a sequence: give --trajectory KIND --frames K")
+            return
+        if self.rate_hz is not None and not (self.rate_hz > 0 and np.isfinite(self.rate_hz)):
+            raise SynthgenError(f"--imu must be a positive rate (samples per second), got {self.rate_hz:g}")
+        if self.rate_hz is None and given:
+            raise SynthgenError("--imu-extrinsics and --imu-noise need --imu HZ")
+        self.settings()
+
+    def settings(self) -> ImuSettings | None:
+        """The IMU a sequence job samples (None without --imu), checked."""
+        return ImuSettings.of(self.rate_hz, self.extrinsics, self.noise)
+
+    def record(self, settings: dict[str, Any], job: JobFacts) -> None:
+        """Its entries of the job's record: a sequence's, even unset (as sequences have always recorded them);
+        none in stills and twins."""
+        if not job.sequence:
+            for key in self.KEYS.values():
+                settings.pop(key)
+
+    def sensor(self, seed: int) -> None:
+        """None: the sequence source samples the IMU along its trajectory (``settings()``), not the rig."""
+        return None
 
 
 def imu_rng(seed: int, sequence: int) -> np.random.Generator:

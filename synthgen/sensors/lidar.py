@@ -38,7 +38,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -46,10 +46,15 @@ from synthgen.camera.model import Intrinsics
 from synthgen.errors import SynthgenError
 from synthgen.rigid import check_rigid
 from synthgen.sensors.mount import Mount
+from synthgen.settings import Group
 from synthgen.yamlfile import read_yaml
 
 if TYPE_CHECKING:  # the settings import this module: trimesh loads only where a scan is cast
+    import argparse
+
     from synthgen.mesh.raycast import RayCaster
+    from synthgen.sensors.context import JobFacts
+    from synthgen.sensors.rig import Capture
 
 PATTERNS = ("spinning", "rosette")
 COLUMNS = ("x", "y", "z", "range", "intensity", "ring", "t")  # the stored N x 7 rows
@@ -485,3 +490,120 @@ def sparse_depth(points: np.ndarray, camera: Intrinsics, T_cam_from_lidar: np.nd
     v = np.rint(uvz[order, 1]).astype(np.int64)
     depth[v, u] = uvz[order, 2]
     return depth
+
+
+LIDAR_STREAM = 0x4C494452  # "LIDR": each sample's range noise from its own stream
+
+
+@dataclass(frozen=True)
+class LidarConfig(Group):
+    """A job's LiDAR settings: a preset, Ouster metadata .json or model .yaml, and T_cam_from_lidar."""
+
+    KEYS: ClassVar[dict[str, str]] = {"model": "lidar", "extrinsics": "lidar_extrinsics"}
+
+    model: str | None = None  # None: no LiDAR
+    extrinsics: tuple[float, ...] | None = None  # None: the default mount
+
+    @staticmethod
+    def add_arguments(p: argparse._ActionsContainer) -> None:
+        p.add_argument(
+            "--lidar",
+            metavar="PRESET|FILE",
+            help="scan the mesh with a LiDAR for every sample (<key>.lidar.npy): a preset (os1-64, os1-128, "
+            "os0-128, vlp-16, livox-avia), an Ouster sensor metadata .json or a model .yaml; see docs/lidar.md",
+        )
+        p.add_argument(
+            "--lidar-extrinsics",
+            type=float,
+            nargs=16,
+            metavar="T",
+            help="with --lidar: T_cam_from_lidar, 16 numbers row-major (default: LiDAR x along the optical axis, "
+            "spin axis up the image)",
+        )
+
+    def load(self) -> tuple[LidarModel, np.ndarray] | None:
+        """The model and T_cam_from_lidar a job scans with (None: no LiDAR), checked."""
+        if self.model is None:
+            if self.extrinsics is not None:
+                raise SynthgenError("--lidar-extrinsics needs --lidar PRESET|FILE")
+            return None
+        return load_model(self.model), MOUNT.T_cam_from_sensor(self.extrinsics)
+
+    def check(self, job: JobFacts) -> None:
+        """The model and the mount."""
+        self.load()
+
+    def record(self, settings: dict[str, Any], job: JobFacts) -> None:
+        """Its entries of the job's record: the model's numbers and the mount; none without a LiDAR (the
+        records datasets had before it existed)."""
+        loaded = self.load()
+        if loaded is None:
+            settings.pop("lidar")
+            settings.pop("lidar_extrinsics")
+        else:
+            settings["lidar"], settings["lidar_extrinsics"] = loaded[0].as_dict(), loaded[1].ravel().tolist()
+
+    def sensor(self, seed: int) -> SimulatedLidar | None:
+        loaded = self.load()
+        return None if loaded is None else SimulatedLidar(loaded[0], loaded[1], seed)
+
+
+@dataclass(frozen=True)
+class SimulatedLidar:
+    """A job's LiDAR (``--lidar``): each sample's scan is cast from its pose against the host's mesh, its
+    noise drawn from (seed, index) alone."""
+
+    model: LidarModel
+    T_cam_from_lidar: np.ndarray
+    seed: int
+    key: ClassVar[str] = "lidar"
+    casts_rays: ClassVar[bool] = True  # its shots need the host's mesh
+
+    def record(self) -> dict[str, Any]:
+        """The model and extrinsics, as the manifest and every sample's JSON state them."""
+        return {
+            "model": self.model.as_dict(),
+            "T_cam_from_lidar": self.T_cam_from_lidar.tolist(),
+            "columns": list(COLUMNS),
+        }
+
+    def still(self, caster: RayCaster, T_local_from_cam: np.ndarray, index: int) -> LidarShot:
+        """A still sample's scan: from the camera's pose, the whole scan at once; a rosette's pattern
+        starts where sample ``index``'s scan period would (consecutive samples trace other directions)."""
+        T = T_world_from_lidar(T_local_from_cam, self.T_cam_from_lidar)
+        return LidarShot(self, caster, T, index * self.model.scan_period_s)
+
+    def swept(
+        self, caster: RayCaster, T_local_from_cam_at: Callable[[np.ndarray], np.ndarray], t_s: float
+    ) -> LidarShot:
+        """A sequence frame's scan, starting at the frame's time ``t_s``: each column from the camera's pose
+        at its own time (``T_local_from_cam_at`` of absolute times, (M,) -> (M, 4, 4))."""
+        T_cam_from_lidar = self.T_cam_from_lidar
+        return LidarShot(
+            self, caster, lambda t: T_world_from_lidar(T_local_from_cam_at(t_s + t), T_cam_from_lidar), t_s
+        )
+
+    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The frame's scan: swept along a sequence's poses, or from a still's one pose."""
+        assert capture.caster is not None, "a LiDAR scans the host's mesh: its capture needs the caster"
+        if capture.T_local_from_cam_at is not None:
+            scan_of = self.swept(capture.caster, capture.T_local_from_cam_at, capture.t_s)
+        else:
+            scan_of = self.still(capture.caster, capture.T_local_from_cam, capture.index)
+        points = scan_of.points(capture.index)
+        return {"lidar.npy": points}, {**self.record(), "scan_start_s": scan_of.scan_start_s, "points": len(points)}
+
+
+@dataclass(frozen=True)
+class LidarShot:
+    """What one sample's scan needs: the LiDAR, the mesh and the pose (fixed, or a function of the time
+    within the scan)."""
+
+    lidar: SimulatedLidar
+    caster: RayCaster
+    pose: np.ndarray | Callable[[np.ndarray], np.ndarray]
+    scan_start_s: float
+
+    def points(self, index: int) -> np.ndarray:
+        rng = np.random.default_rng([self.lidar.seed, index, 0, LIDAR_STREAM])
+        return scan(self.lidar.model, self.caster, self.pose, rng, self.scan_start_s)

@@ -1,6 +1,6 @@
 """Where a sensor sits on the camera: its mount, ``T_cam_from_<sensor>`` (p_cam = T p_sensor, OpenCV camera axes).
 
-Every sensor's extrinsics setting (``--radar-extrinsics``, ``--lidar-extrinsics``, ``--imu-extrinsics``: 16
+Every sensor's extrinsics setting (``--<sensor>-extrinsics``: 16
 numbers, row-major) is read here, by one parser with one message and one rigidity check
 (``synthgen.rigid.check_rigid``); each sensor declares its default mount once, as its module's ``MOUNT``.
 """
@@ -18,7 +18,7 @@ from synthgen.rigid import check_rigid
 
 @dataclass(frozen=True)
 class Mount:
-    """A sensor's mount: its name (``radar``: the flag ``--radar-extrinsics``, the matrix ``T_cam_from_radar``)
+    """A sensor's mount: its name (``<sensor>``: the flag ``--<sensor>-extrinsics``, the matrix ``T_cam_from_<sensor>``)
     and the transform a job uses when none is given."""
 
     sensor: str

@@ -20,10 +20,11 @@ import functools
 import importlib
 from typing import Any
 
-from synthgen.dataset.members import Channel, register
+from synthgen.dataset.members import MEMBERS, Channel, register
 from synthgen.errors import SynthgenError
 
-BUILT_IN = ("radar", "lidar", "camera_effects", "camera")  # keys the package's own records take
+# Keys the package's own records take: its sensors', each named as its member's row, and the camera's.
+BUILT_IN = (*(m.name for m in MEMBERS), "camera_effects", "camera")
 
 
 @functools.cache

@@ -42,14 +42,21 @@ import dataclasses
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from synthgen.camera.model import NO_DISTORTION, Distortion, Intrinsics, rays_through
 from synthgen.errors import SynthgenError
 from synthgen.sensors.mount import Mount
+from synthgen.settings import Group
 from synthgen.yamlfile import read_yaml
+
+if TYPE_CHECKING:
+    import argparse
+
+    from synthgen.sensors.context import JobFacts
+    from synthgen.sensors.rig import Capture
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
 REFERENCE_RANGE_M = 10.0  # snr_ref_db is the SNR of 1 m^2 at this range on boresight
@@ -463,3 +470,89 @@ def accumulate(
         moved[:, :3] = moved[:, :3] @ T[:3, :3].T + T[:3, 3]
         out.append(moved)
     return out
+
+
+RADAR_STREAM = 0x52414452  # "RADR": each sample's radar draws from its own stream, apart from its poses'
+
+
+@dataclass(frozen=True)
+class RadarConfig(Group):
+    """A job's radar settings: its model (a preset or YAML file) and T_cam_from_radar (16 numbers row-major)."""
+
+    KEYS: ClassVar[dict[str, str]] = {"model": "radar", "extrinsics": "radar_extrinsics"}
+
+    model: str | None = None  # None: no radar
+    extrinsics: tuple[float, ...] | None = None  # None: the rig's default mount
+
+    @staticmethod
+    def add_arguments(p: argparse._ActionsContainer) -> None:
+        p.add_argument(
+            "--radar",
+            metavar="PRESET|FILE.yaml",
+            help="simulate the radar's returns for every sample (<key>.radar.npy): a preset (xwr18xx-aop, "
+            "xwr18xx-aop-short) or a model file; see docs/radar.md",
+        )
+        p.add_argument(
+            "--radar-extrinsics",
+            type=float,
+            nargs=16,
+            metavar="T",
+            help="with --radar: T_cam_from_radar, 16 numbers row-major (default: the paper's rig)",
+        )
+
+    def load(self) -> tuple[RadarModel, np.ndarray] | None:
+        """The model and T_cam_from_radar a job simulates with (None: no radar), checked."""
+        if self.model is None:
+            if self.extrinsics is not None:
+                raise SynthgenError("--radar-extrinsics needs --radar PRESET|FILE.yaml")
+            return None
+        return load_model(self.model), MOUNT.T_cam_from_sensor(self.extrinsics)
+
+    def check(self, job: JobFacts) -> None:
+        """The model, the mount, and a camera it can read: each frame's depth is seen from one pose."""
+        self.load()
+        effects = job.effects
+        if self.model is not None and effects is not None and effects.readout_time_s is not None:
+            raise SynthgenError(
+                f"--radar reads each frame's depth as seen from one pose, but camera effects {effects.name} have a "
+                "rolling shutter (readout_time_s): leave the radar out or the readout"
+            )
+
+    def record(self, settings: dict[str, Any], job: JobFacts) -> None:
+        """Its entries of the job's record: what the returns depend on, the model's numbers (not the name of
+        its file); none without a radar."""
+        loaded = self.load()
+        if loaded is None:
+            settings.pop("radar")
+            settings.pop("radar_extrinsics")
+        else:
+            settings["radar"], settings["radar_extrinsics"] = loaded[0].as_dict(), loaded[1].ravel().tolist()
+
+    def sensor(self, seed: int) -> SimulatedRadar | None:
+        loaded = self.load()
+        return None if loaded is None else SimulatedRadar(loaded[0], loaded[1], seed)
+
+
+@dataclass(frozen=True)
+class SimulatedRadar:
+    """A job's radar (``--radar``): each sample's returns are drawn from (seed, index) alone, so they are
+    the same whatever the workers, like the sample itself."""
+
+    model: RadarModel
+    T_cam_from_radar: np.ndarray
+    seed: int
+    key: ClassVar[str] = "radar"
+    casts_rays: ClassVar[bool] = False
+
+    def record(self) -> dict[str, Any]:
+        """The model and extrinsics, as the manifest and every sample's JSON state them."""
+        return {"model": self.model.as_dict(), "T_cam_from_radar": self.T_cam_from_radar.tolist()}
+
+    def returns(self, index: int, depth: np.ndarray, normal: np.ndarray | None, intr: Intrinsics) -> np.ndarray:
+        rng = np.random.default_rng([self.seed, index, 0, RADAR_STREAM])
+        return simulate(depth, intr.K, normal, self.model, self.T_cam_from_radar, rng, distortion=intr.distortion)
+
+    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The frame's returns, from its depth and normals as the camera saw them."""
+        returns = self.returns(capture.index, capture.depth, capture.frame.normal, capture.intr)
+        return {"radar.npy": returns}, {**self.record(), "returns": len(returns)}

@@ -24,39 +24,11 @@ from synthgen.camera.pose import Pose
 from synthgen.camera.visibility import surface_depth
 from synthgen.dataset.members import encoded
 from synthgen.render.session import Frame
-from synthgen.sensors.lidar import COLUMNS, LidarModel, T_world_from_lidar, scan
-from synthgen.sensors.radar import RadarModel, simulate
 
 if TYPE_CHECKING:
     from synthgen.mesh.raycast import RayCaster
 
 REJECTION_KINDS = ("no_surface", "precheck", "render")
-RADAR_STREAM = 0x52414452  # "RADR": each sample's radar draws from its own stream, apart from its poses'
-LIDAR_STREAM = 0x4C494452  # "LIDR": and its LiDAR's range noise from another
-
-
-@dataclass(frozen=True)
-class SimulatedRadar:
-    """A job's radar (``--radar``): each sample's returns are drawn from (seed, index) alone, so they are
-    the same whatever the workers, like the sample itself."""
-
-    model: RadarModel
-    T_cam_from_radar: np.ndarray
-    seed: int
-    key: ClassVar[str] = "radar"
-
-    def record(self) -> dict[str, Any]:
-        """The model and extrinsics, as the manifest and every sample's JSON state them."""
-        return {"model": self.model.as_dict(), "T_cam_from_radar": self.T_cam_from_radar.tolist()}
-
-    def returns(self, index: int, depth: np.ndarray, normal: np.ndarray | None, intr: Intrinsics) -> np.ndarray:
-        rng = np.random.default_rng([self.seed, index, 0, RADAR_STREAM])
-        return simulate(depth, intr.K, normal, self.model, self.T_cam_from_radar, rng, distortion=intr.distortion)
-
-    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
-        """The frame's returns, from its depth and normals as the camera saw them."""
-        returns = self.returns(capture.index, capture.depth, capture.frame.normal, capture.intr)
-        return {"radar.npy": returns}, {**self.record(), "returns": len(returns)}
 
 
 @dataclass(frozen=True)
@@ -93,66 +65,6 @@ class SimulatedCamera:
 
 
 @dataclass(frozen=True)
-class SimulatedLidar:
-    """A job's LiDAR (``--lidar``): each sample's scan is cast from its pose against the host's mesh, its
-    noise drawn from (seed, index) alone."""
-
-    model: LidarModel
-    T_cam_from_lidar: np.ndarray
-    seed: int
-    key: ClassVar[str] = "lidar"
-
-    def record(self) -> dict[str, Any]:
-        """The model and extrinsics, as the manifest and every sample's JSON state them."""
-        return {
-            "model": self.model.as_dict(),
-            "T_cam_from_lidar": self.T_cam_from_lidar.tolist(),
-            "columns": list(COLUMNS),
-        }
-
-    def still(self, caster: RayCaster, T_local_from_cam: np.ndarray, index: int) -> LidarShot:
-        """A still sample's scan: from the camera's pose, the whole scan at once; a rosette's pattern
-        starts where sample ``index``'s scan period would (consecutive samples trace other directions)."""
-        T = T_world_from_lidar(T_local_from_cam, self.T_cam_from_lidar)
-        return LidarShot(self, caster, T, index * self.model.scan_period_s)
-
-    def swept(
-        self, caster: RayCaster, T_local_from_cam_at: Callable[[np.ndarray], np.ndarray], t_s: float
-    ) -> LidarShot:
-        """A sequence frame's scan, starting at the frame's time ``t_s``: each column from the camera's pose
-        at its own time (``T_local_from_cam_at`` of absolute times, (M,) -> (M, 4, 4))."""
-        T_cam_from_lidar = self.T_cam_from_lidar
-        return LidarShot(
-            self, caster, lambda t: T_world_from_lidar(T_local_from_cam_at(t_s + t), T_cam_from_lidar), t_s
-        )
-
-    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
-        """The frame's scan: swept along a sequence's poses, or from a still's one pose."""
-        assert capture.caster is not None, "a LiDAR scans the host's mesh: its capture needs the caster"
-        if capture.T_local_from_cam_at is not None:
-            scan_of = self.swept(capture.caster, capture.T_local_from_cam_at, capture.t_s)
-        else:
-            scan_of = self.still(capture.caster, capture.T_local_from_cam, capture.index)
-        points = scan_of.points(capture.index)
-        return {"lidar.npy": points}, {**self.record(), "scan_start_s": scan_of.scan_start_s, "points": len(points)}
-
-
-@dataclass(frozen=True)
-class LidarShot:
-    """What one sample's scan needs: the LiDAR, the mesh and the pose (fixed, or a function of the time
-    within the scan)."""
-
-    lidar: SimulatedLidar
-    caster: RayCaster
-    pose: np.ndarray | Callable[[np.ndarray], np.ndarray]
-    scan_start_s: float
-
-    def points(self, index: int) -> np.ndarray:
-        rng = np.random.default_rng([self.lidar.seed, index, 0, LIDAR_STREAM])
-        return scan(self.lidar.model, self.caster, self.pose, rng, self.scan_start_s)
-
-
-@dataclass(frozen=True)
 class Capture:
     """What the rig's sensors see of one rendered frame."""
 
@@ -163,7 +75,7 @@ class Capture:
     T_local_from_cam: np.ndarray
     caster: RayCaster | None = None  # the host's mesh, for sensors that cast their own rays
     # A sequence frame: the camera's pose at absolute times ((M,) -> (M, 4, 4)) and the frame's time, for
-    # what sweeps over time (a LiDAR's columns); None for a still, seen from its one pose.
+    # what sweeps over time (a scanning sensor's columns); None for a still, seen from its one pose.
     T_local_from_cam_at: Callable[[np.ndarray], np.ndarray] | None = None
     t_s: float = 0.0
     motion: FrameMotion | None = None  # the camera's motion around the frame's instant (motion blur)
@@ -180,11 +92,6 @@ class Sensor(Protocol):
     def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]: ...
 
 
-# The manifest's order of the rig's records (the camera's effects, ``camera_effects``, among them), as
-# datasets have always had it; a sensor not named here follows them.
-MANIFEST_ORDER = ("radar", "camera_effects", "lidar")
-
-
 @dataclass(frozen=True)
 class Rig:
     """A job's camera effects and sensors, built once from its settings (``RenderConfig.rig()``), their entries
@@ -199,15 +106,14 @@ class Rig:
     @property
     def scans_mesh(self) -> bool:
         """Whether a sensor casts rays into the host's mesh (its shots need the caster)."""
-        return self.sensor("lidar") is not None
+        return any(getattr(s, "casts_rays", False) for s in self.sensors)
 
     def record(self) -> dict[str, Any]:
         """The manifest's entries of the camera's effects and the sensors, by key."""
         records = {s.key: s.record() for s in self.sensors}
         if self.camera is not None:
             records["camera_effects"] = self.camera.record()
-        known = [k for k in MANIFEST_ORDER if k in records]
-        return {k: records[k] for k in [*known, *(k for k in records if k not in known)]}
+        return records
 
     def still_motion(self, index: int, T_local_from_cam: np.ndarray) -> FrameMotion | None:
         """A still's motion within its exposure, where the camera's effects move it (``SimulatedCamera``)."""

@@ -1,0 +1,17 @@
+"""What a sensor's settings may depend on beyond their own: the job's facts (``JobFacts``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from synthgen.camera.camfx import CameraEffects
+
+
+@dataclass(frozen=True)
+class JobFacts:
+    """What a sensor's checks and record may depend on beyond its own settings."""
+
+    effects: CameraEffects | None  # the camera's effects (a rolling shutter reads rows at their own poses)
+    sequence: bool  # a sequence job (frames in time), not stills or a twin
