@@ -483,16 +483,16 @@ def _sequence_report(s: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
 
 # By the kind of the dataset's pose source: what its frame time is per, and the summary's lines after
 # "wrote ..." (a random search renders only the frames it accepts).
-REPORTS = {
-    "stills": ("per accepted frame", _stills_report),
-    "twin": ("per frame", _twin_report),
-    "sequence": ("per frame", _sequence_report),
-}
+# The summary's lines of each kind of dataset, by its name (``synthgen.dataset.kinds``; the unit is the kind's).
+REPORTS = {"stills": _stills_report, "twin": _twin_report, "sequence": _sequence_report}
 
 
 def report(summary: Any) -> str:
     """The end-of-job summary: what was written, and how rejection shaped the poses (or the photos align)."""
-    unit, lines = REPORTS[summary.manifest.get("kind", "stills")]
+    from synthgen.dataset.kinds import kind_of
+
+    kind = kind_of(summary.manifest)
+    unit, lines = kind.summary_unit, REPORTS[kind.name]
     per_frame = summary.seconds / summary.rendered_now if summary.rendered_now else float("nan")
     wrote = (
         f"wrote {summary.num_samples} samples to {summary.out} ({len(summary.manifest['shards'])} shards); "

@@ -23,6 +23,7 @@ from synthgen.yamlfile import read_yaml
 
 if TYPE_CHECKING:
     from synthgen.camera.refine import RefineSettings
+    from synthgen.dataset.kinds import DatasetKind
     from synthgen.sensors.rig import Rig
 
 # The paper's camera: a 4.1439 mm lens on a 4.968 x 3.726 mm sensor, at 640 x 480 pixels.
@@ -447,6 +448,14 @@ class RenderConfig(Group):
             )
         if self.log.at is not None and self.log.at not in AT_CHOICES:
             raise SynthgenError(f"--at must be one of {', '.join(AT_CHOICES)}, got {self.log.at!r}")
+
+    @property
+    def kind(self) -> DatasetKind:
+        """The kind of dataset the settings make (``synthgen.dataset.kinds``): a flight's shots (``--poses``),
+        sequences (``--trajectory``), or stills."""
+        from synthgen.dataset.kinds import SEQUENCE, STILLS, TWIN  # the dataset package's readers: OpenCV
+
+        return TWIN if self.twin.poses else SEQUENCE if self.sequence.trajectory else STILLS
 
     def refinement(self) -> RefineSettings | None:
         """--refine-poses's settings, checked (None: off)."""

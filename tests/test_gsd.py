@@ -295,7 +295,7 @@ def test_render_records_the_ratio_and_verifies(plane, tmp_path):
 
 
 def test_verify_holds_samples_to_max_blur():
-    from synthgen.dataset.verify import KINDS
+    from synthgen.dataset.kinds import KINDS
 
     check = KINDS["stills"].poses
     assert check is not None

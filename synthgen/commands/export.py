@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from synthgen.camera.model import Distortion, blender_matrix_world
 from synthgen.dataset.codec import decode_depth_exr, decode_npy, decode_png, encode_npy
+from synthgen.dataset.kinds import KINDS
 from synthgen.dataset.reader import Dataset, iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
 from synthgen.poses.sfm.csvfile import CAMERA_COLUMNS, LENS_COLUMNS, lens_cells
@@ -412,14 +413,16 @@ def _export_tum(ds: Dataset, out: Path, fmt: str, depth_format: str, progress: b
 
 @dataclass(frozen=True)
 class Format:
-    """What ``--format`` NAME takes and writes: the dataset kinds it exports (None: any), its depth files
-    (the first is the default), the directories made before the first sample, and its writer."""
+    """What ``--format`` NAME takes and writes: whether it needs sequences (a dataset whose kind has them),
+    its depth files (the first is the default), the directories made before the first sample, its writer,
+    and whether, of a dataset with photos, it exports only the samples that hold one."""
 
-    kinds: tuple[str, ...] | None
+    sequences: bool
     depth_formats: tuple[str, ...]
     subdirs: tuple[str, ...]
     run: Callable[[Dataset, Path, str, str, bool], dict[str, Any]]
     check: Callable[[Dataset], None] | None = None
+    photo_only: bool = False  # a twin's validation frame is the photo: without one there is nothing to score
 
 
 def _check_euroc(ds: Dataset) -> None:
@@ -427,13 +430,11 @@ def _check_euroc(ds: Dataset) -> None:
 
 
 FORMATS: dict[str, Format] = {
-    "folder": Format(None, ("exr", "npy"), ("rgb", "depth"), _export_folder_like),
-    "blearn": Format(None, ("npy",), ("rgb", "depth"), _export_folder_like),
-    "euroc": Format(("sequence",), ("exr",), (), _export_euroc, _check_euroc),
-    "tum": Format(("sequence",), ("png",), (), _export_tum),
+    "folder": Format(False, ("exr", "npy"), ("rgb", "depth"), _export_folder_like),
+    "blearn": Format(False, ("npy",), ("rgb", "depth"), _export_folder_like, photo_only=True),
+    "euroc": Format(True, ("exr",), (), _export_euroc, _check_euroc),
+    "tum": Format(True, ("png",), (), _export_tum),
 }
-# (format, kind) pairs that export only the samples with a real photo: a twin's validation frame is the photo.
-PHOTO_ONLY = {("blearn", "twin")}
 
 
 def export(
@@ -451,11 +452,11 @@ def export(
     if depth_format not in spec.depth_formats:
         raise SynthgenError(f"--depth for --format {fmt} must be {', '.join(spec.depth_formats)}, got {depth_format!r}")
     ds = open_dataset(root)
-    kind = ds.manifest.get("kind", "stills")
-    if spec.kinds is not None and kind not in spec.kinds:
+    if spec.sequences and not ds.spec.sequences:
+        kinds = [k for k in KINDS.values() if k.sequences]
         raise SynthgenError(
-            f"--format {fmt} exports a {' or '.join(spec.kinds)} dataset (synthgen render --trajectory); "
-            f"{root} is {kind}"
+            f"--format {fmt} exports a {' or '.join(k.name for k in kinds)} dataset (synthgen render "
+            f"{' or '.join(k.made_by.split()[0] for k in kinds)}); {root} is {ds.kind}"
         )
     if spec.check is not None:
         spec.check(ds)
@@ -476,7 +477,7 @@ def export(
 
 def _export(ds: Dataset, out: Path, fmt: str, depth_format: str, progress: bool) -> dict[str, Any]:
     write = _write_blearn if fmt == "blearn" else _folder_writer(depth_format)
-    photo_only = (fmt, ds.manifest.get("kind", "stills")) in PHOTO_ONLY
+    photo_only = FORMATS[fmt].photo_only and ds.spec.photos
     rows, poses, depth_max, skipped = [], [], 0.0, 0
     with tqdm(total=len(ds), desc="export", unit="sample", disable=not progress) as bar:
         for shard in ds.shard_paths:

@@ -14,8 +14,8 @@ shown RGB | depth | flow to the next frame (Middlebury colours, masked, one ``ma
 sequence's last frame has no flow); its dry run plans the sequences as the render does
 (``SequenceSource.plan``), and ``--video`` writes one sequence as RGB | depth | flow frames.
 
-Each kind of dataset owns its figure, its dry run and the dry run's line: ``KINDS``, keyed by the
-manifest's ``kind``. Nothing else here branches on the kind.
+Each kind of dataset owns its figure, its dry run and the dry run's line: ``KINDS``, keyed by the kind's
+spec (``synthgen.dataset.kinds``). Nothing else here branches on the kind.
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ from synthgen.camera.model import Distortion, Intrinsics, rays_through
 from synthgen.camera.pose import Pose
 from synthgen.config import RenderConfig, checked, intrinsics_of
 from synthgen.dataset.codec import eight_bit
+from synthgen.dataset.kinds import SEQUENCE, STILLS, TWIN, DatasetKind, kind_named
+from synthgen.dataset.kinds import kind_of as kind_of_manifest
 from synthgen.dataset.reader import (
     Dataset,
     Sample,
@@ -577,7 +579,7 @@ def preview_dataset(
     )
     terrain = terrain_map(map_mesh, RayCaster(map_mesh.vertices, map_mesh.faces)) if map_mesh is not None else None
     picked = Picked(Path(root), ds, metas, samples, terrain, note, seed)
-    panels = kind_of(m.get("kind", "stills")).preview(png, picked)
+    panels = kind_of(kind_of_manifest(m)).preview(png, picked)
     return {"png": str(png), "num_samples": len(metas), "shown": [s.key for s in samples], "panels": panels}
 
 
@@ -650,7 +652,7 @@ def grid_depths(
 def dry_run(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     """``render --dry-run``: the dry run of the job's kind (``KINDS``): its poses as a render would make
     them, drawn, and nothing rendered."""
-    return kind_of(config_kind(config)).dry_run(config, png)
+    return kind_of(config.kind).dry_run(config, png)
 
 
 def dry_run_stills(config: RenderConfig, png: str | Path) -> dict[str, Any]:
@@ -671,7 +673,7 @@ def dry_run_stills(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     intr = intrinsics_of(config)
     result: dict[str, Any] = {
         "png": str(png),
-        "kind": "stills",
+        "kind": STILLS.name,
         "num_samples": len(run.poses),
         "candidates": run.candidates,
         "acceptance_rate": len(run.poses) / run.candidates,
@@ -721,7 +723,7 @@ def dry_run_flight(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     coverage = np.array([m["valid_fraction"] for m in metas])
     return {
         "png": str(png),
-        "kind": "twin",
+        "kind": TWIN.name,
         "num_samples": config.n,
         "seconds": time.monotonic() - t0,
         "coverage_mean": float(coverage.mean()),
@@ -733,7 +735,7 @@ def dry_run_flight(config: RenderConfig, png: str | Path) -> dict[str, Any]:
 
 def format_dry_run(result: dict[str, Any]) -> str:
     """The dry run's one-line report for the terminal, as its kind words it."""
-    return kind_of(result.get("kind", "stills")).format_dry_run(result)
+    return kind_of(kind_of_manifest(result)).format_dry_run(result)
 
 
 def format_dry_run_twin(result: dict[str, Any]) -> str:
@@ -951,7 +953,7 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     alt = alt[np.isfinite(alt)]
     return {
         "png": str(png),
-        "kind": "sequence",
+        "kind": SEQUENCE.name,
         "sequences": config.sequence.sequences,
         "frames": config.sequence.frames,
         "num_samples": config.sequence.sequences * config.sequence.frames,
@@ -1066,22 +1068,21 @@ class Kind:
     video: Callable[[str | Path, str | Path, int], dict[str, Any]] | None = None  # (DIR, FILE, sequence)
 
 
-def config_kind(config: RenderConfig) -> str:
-    """The kind of dataset a job's settings make: a flight's shots, sequences, or stills."""
-    return "twin" if config.twin.poses else "sequence" if config.sequence.trajectory else "stills"
-
-
-KINDS: dict[str, Kind] = {  # by the manifest's ``kind`` (``config_kind`` names a job's)
-    "stills": Kind(preview_stills, dry_run_stills, format_dry_run_stills),
-    "twin": Kind(preview_twin, dry_run_flight, format_dry_run_twin),
-    "sequence": Kind(preview_sequence, dry_run_sequence, format_dry_run_sequence, write_video),
+KINDS: dict[DatasetKind, Kind] = {  # by the kind's spec (a manifest's: ``kinds.kind_of``; a job's: ``config.kind``)
+    STILLS: Kind(preview_stills, dry_run_stills, format_dry_run_stills),
+    TWIN: Kind(preview_twin, dry_run_flight, format_dry_run_twin),
+    SEQUENCE: Kind(preview_sequence, dry_run_sequence, format_dry_run_sequence, write_video),
 }
 
 
-def kind_of(kind: str) -> Kind:
-    if kind not in KINDS:
-        raise SynthgenError(f"cannot preview a dataset of kind {kind!r} (known: {', '.join(KINDS)})")
-    return KINDS[kind]
+def kind_of(kind: str | DatasetKind) -> Kind:
+    """What the preview draws of a kind of dataset, by its spec or its name."""
+    spec = kind if isinstance(kind, DatasetKind) else kind_named(kind)
+    if spec not in KINDS:
+        raise SynthgenError(
+            f"cannot preview a dataset of kind {spec.name!r} (known: {', '.join(k.name for k in KINDS)})"
+        )
+    return KINDS[spec]
 
 
 def preview_video(root: str | Path, video: str | Path, sequence: int = 0) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from synthgen.dataset.kinds import kind_of
 from synthgen.dataset.members import BY_SUFFIX, SUFFIXES
 
 CARD = "README.md"
@@ -43,7 +44,7 @@ def card_header(suffixes: list[str], kind: str) -> dict[str, Any]:
 
 
 def card_text(manifest: dict[str, Any], suffixes: list[str]) -> str:
-    kind = str(manifest.get("kind", "stills"))
+    kind = kind_of(manifest).name
     header = yaml.safe_dump(card_header(suffixes, kind), sort_keys=False, default_flow_style=False)
     cam = manifest["camera"]
     rows = "\n".join(f"| `{s}` | {BY_SUFFIX[s].about} |" for s in suffixes)

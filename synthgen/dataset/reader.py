@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from synthgen.dataset.kinds import DatasetKind, kind_of
 from synthgen.dataset.members import BY_SUFFIX, REQUIRED, SUFFIXES
 from synthgen.errors import SynthgenError
 
@@ -151,18 +152,23 @@ class Dataset:
     @property
     def kind(self) -> str:
         """The pose source that wrote it: "stills" (the random search), "twin" (a flight) or "sequence"."""
-        return str(self.manifest.get("kind", "stills"))
+        return self.spec.name
+
+    @property
+    def spec(self) -> DatasetKind:
+        """Its kind's spec (``synthgen.dataset.kinds``): what a reader may expect of its samples."""
+        return kind_of(self.manifest)
 
     @property
     def frames_per_sequence(self) -> int | None:
         """A sequence dataset's frames per sequence (its sequences are runs of consecutive samples);
         None for datasets of stills."""
-        return int(self.manifest["sequence"]["frames"]) if self.kind == "sequence" else None
+        return int(self.manifest["sequence"]["frames"]) if self.spec.sequences else None
 
     @property
     def has_photos(self) -> bool:
         """A twin of a real flight: its shots may hold the real photo (``photo.png`` / ``photo.jpg``)."""
-        return self.kind == "twin"
+        return self.spec.photos
 
     def needs_sequences(self, consequence: str = "") -> int:
         """The frames per sequence, or a one-line error that the dataset holds none (and ``consequence``)."""

@@ -16,6 +16,7 @@ from typing import Any
 
 from synthgen.config import RenderConfig, intrinsics_of
 from synthgen.dataset.codec import encode_json
+from synthgen.dataset.kinds import TWIN, kind_of
 from synthgen.dataset.lock import file_lock, is_held
 from synthgen.dataset.members import channel_notes
 from synthgen.dataset.reader import FORMAT_VERSION, iter_shard_meta
@@ -23,12 +24,10 @@ from synthgen.dataset.writer import STATE_DIR, DatasetWriter
 from synthgen.errors import SynthgenError
 from synthgen.files import atomic_write
 from synthgen.mesh.load import Mesh
-from synthgen.poses.sequence import sequence_distribution, sequence_record
-from synthgen.sensors.rig import distribution, twin_distribution
+from synthgen.poses.sequence import sequence_record
+from synthgen.poses.source import SOURCES
 
 SETTINGS = "settings.json"
-# What a dataset's manifest states of its samples, by the kind of its pose source (stills: none stated).
-STATISTICS = {"stills": distribution, "twin": twin_distribution, "sequence": sequence_distribution}
 JOB = "job.json"
 
 
@@ -78,7 +77,7 @@ def job_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
     """The manifest without its shards and stats: what ``finalize`` (or ``synthgen merge``) completes."""
     intr = intrinsics_of(config)
     flight = (
-        {"kind": "twin", "poses": {"path": config.twin.poses, "images": config.twin.images}}
+        {"kind": TWIN.name, "poses": {"path": config.twin.poses, "images": config.twin.images}}
         if config.twin.poses
         else {}
     )
@@ -186,7 +185,7 @@ def finalize(out: Path) -> dict[str, Any]:
             more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
             raise SynthgenError(f"{len(missing)} of {len(writer.ranges)} shards are not finished yet: {names}{more}")
         metas = [m for s in range(len(writer.ranges)) for m in iter_shard_meta(writer.shard_path(s))]
-        stats = STATISTICS.get(job.get("kind", "stills"), distribution)(metas)
+        stats = SOURCES[kind_of(job)].statistics(metas)  # what the kind's manifest states of its samples
         return writer.write_manifest({**job, "stats": stats})
     except OSError as exc:
         raise output_error(exc, out) from None

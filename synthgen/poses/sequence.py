@@ -27,7 +27,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from synthgen.camera.rolling import RollingShutter
 from synthgen.camera.trajectory import MotionLimits, off_nadir_deg, world_from_local
 from synthgen.camera.visibility import surface_depth
 from synthgen.config import TRAJECTORIES, RenderConfig, effects_of, intrinsics_of
+from synthgen.dataset.kinds import SEQUENCE, DatasetKind
 from synthgen.dataset.members import encoded
 from synthgen.errors import SynthgenError
 from synthgen.mesh.geodesy import crs_of_mesh
@@ -207,6 +208,8 @@ class _Held:
 class SequenceSource:
     """The ``PoseSource`` of a sequence job: sample i is frame i mod K of sequence i // K."""
 
+    kind: ClassVar[DatasetKind] = SEQUENCE
+
     config: RenderConfig
     caster: RayCaster
     intr: Intrinsics
@@ -219,6 +222,24 @@ class SequenceSource:
     rolling: RollingShutter | None = None
     _plans: OrderedDict[int, tuple[FlightPlan, np.ndarray | None]] = field(default_factory=OrderedDict)
     _held: dict[int, _Held] = field(default_factory=dict)  # by sequence: touched on the writer thread only
+
+    @staticmethod
+    def statistics(metas: list[dict[str, Any]]) -> dict[str, Any]:
+        """The flights' distribution (``sequence_distribution``)."""
+        return sequence_distribution(metas)
+
+    @classmethod
+    def configured(cls, config: RenderConfig, mesh: Mesh) -> RenderConfig:
+        """A pose file or flight log: without --frames, its span's frames at --rate; then every sequence planned
+        now, so that a bad file (a missing topic, times running backwards, a flight off the mesh) is one line
+        before anything is written. A planned flight's settings as given (its n: ``config.make_config``)."""
+        if config.sequence.trajectory in TRAJECTORIES:
+            return config
+        config = replay_configured(config)
+        source = cls.for_mesh(config, mesh)
+        for s in range(config.sequence.sequences):
+            source.plan(s)
+        return config
 
     @classmethod
     def for_mesh(cls, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> SequenceSource:
@@ -411,7 +432,7 @@ def sequence_record(config: RenderConfig) -> dict[str, Any]:
     """What the manifest says of a sequence job."""
     imu = config.sensors.imu.settings()
     return {
-        "kind": "sequence",
+        "kind": SEQUENCE.name,
         "sequence": {
             "trajectory": config.sequence.trajectory,
             "sequences": config.sequence.sequences,

@@ -10,11 +10,12 @@ from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
-from synthgen.config import TRAJECTORIES, RenderConfig
+from synthgen.config import RenderConfig
+from synthgen.dataset.kinds import DatasetKind
 from synthgen.mesh.load import Mesh
-from synthgen.poses import twin
-from synthgen.poses.sequence import SequenceSource, replay_configured
+from synthgen.poses.sequence import SequenceSource
 from synthgen.poses.stills import PoseSearch
+from synthgen.poses.twin import TwinSource
 from synthgen.render.session import Frame, View
 from synthgen.sensors.rig import Rig
 
@@ -45,29 +46,34 @@ class PoseSource(Protocol[P]):
         more later (a sequence's frame waits for the next, which its flow needs)."""
 
 
+class SourceKind(Protocol):
+    """A pose source's class: the kind of dataset it makes, and what that kind's job needs of it beyond its
+    poses: the settings it completes (``configured``), the manifest's statistics of its samples, and the
+    source itself for a mesh."""
+
+    @property
+    def kind(self) -> DatasetKind: ...
+
+    @staticmethod
+    def statistics(metas: list[dict[str, Any]]) -> dict[str, Any]: ...
+
+    @staticmethod
+    def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig: ...
+
+    @classmethod
+    def for_mesh(cls, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> PoseSource[Any]: ...
+
+
+# Each kind of dataset (``synthgen.dataset.kinds``) by the source that makes it.
+SOURCES: dict[DatasetKind, SourceKind] = {c.kind: c for c in (PoseSearch, TwinSource, SequenceSource)}
+
+
 def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
     """The job's settings completed by its source (a flight's camera and shot count, a replay's frames)."""
-    if config.twin.poses:
-        return twin.configured(config, mesh)
-    if config.sequence.trajectory and config.sequence.trajectory not in TRAJECTORIES:
-        # A pose file or flight log: without --frames, its span's frames at --rate; then plan every sequence
-        # now, so that a bad file (a missing topic, times running backwards, a flight off the mesh) is one
-        # line before anything is written.
-        config = replay_configured(config)
-        source = SequenceSource.for_mesh(config, mesh)
-        for s in range(config.sequence.sequences):
-            source.plan(s)
-    return config  # a planned sequence's n: config.make_config; a replay's: replay_configured
+    return SOURCES[config.kind].configured(config, mesh)
 
 
 def pose_source(config: RenderConfig, mesh: Mesh, rig: Rig) -> PoseSource[Any]:
     """The job's source, handed the job's rig: a flight's shots (``--poses``), sequences (``--trajectory``),
-    else the random search."""
-    source: PoseSource[Any]
-    if config.twin.poses:
-        source = twin.TwinSource(config, mesh, rig)
-    elif config.sequence.trajectory:
-        source = SequenceSource.for_mesh(config, mesh, rig)
-    else:
-        source = PoseSearch.for_mesh(config, mesh, rig)
-    return source
+    else the random search (``SOURCES``, by ``config.kind``)."""
+    return SOURCES[config.kind].for_mesh(config, mesh, rig)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Iterator
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -20,13 +21,14 @@ from synthgen.camera.pose import Pose, camera_rotation
 from synthgen.camera.rolling import RollingShutter
 from synthgen.camera.visibility import depth_is_valid, sees_only_mesh
 from synthgen.config import RenderConfig, effects_of, intrinsics_of
+from synthgen.dataset.kinds import STILLS, DatasetKind
 from synthgen.errors import SynthgenError
 from synthgen.mesh import proxy
 from synthgen.mesh.load import Mesh
 from synthgen.mesh.raycast import RayCaster
 from synthgen.poses.gsd import TextureGsd, gsd_of
 from synthgen.render.session import Frame
-from synthgen.sensors.rig import Rejections, Rig, encode_sample
+from synthgen.sensors.rig import Rejections, Rig, distribution, encode_sample
 
 XY_DRAWS = 64  # horizontal positions tried per candidate before it counts as "no surface below"
 SurfaceFn = Callable[[np.ndarray], np.ndarray]  # (N, 2) xy -> (N,) height of the uppermost surface, NaN if none
@@ -48,6 +50,13 @@ class PoseSearch:
     As a ``PoseSource`` it also redraws a sample whose render saw background, and records each
     sample's rejections in its JSON.
     """
+
+    kind: ClassVar[DatasetKind] = STILLS
+
+    @staticmethod
+    def statistics(metas: list[dict[str, Any]]) -> dict[str, Any]:
+        """What the manifest states of the samples: the poses' distribution (``distribution``)."""
+        return distribution(metas)
 
     def __init__(
         self,
@@ -78,6 +87,11 @@ class PoseSearch:
         caster = RayCaster(checks.vertices, checks.faces)
         gsd = gsd_of(config, mesh, caster if checks is mesh else None)  # the full mesh's, not a proxy's
         return cls(config, mesh, caster, intrinsics_of(config), gsd, rig)
+
+    @staticmethod
+    def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
+        """The settings as given: the random search completes none."""
+        return config
 
     def new_rejections(self) -> Rejections:
         """A sample's counts: with a blur count only where ``--max-blur`` is given (else its JSON is as before)."""

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -28,6 +28,7 @@ from synthgen.camera.rolling import RollingShutter
 from synthgen.camera.visibility import surface_depth
 from synthgen.config import RenderConfig, effects_of
 from synthgen.dataset.codec import decode_photo, decode_png, eight_bit
+from synthgen.dataset.kinds import TWIN, DatasetKind
 from synthgen.dataset.members import encoded
 from synthgen.errors import SynthgenError
 from synthgen.mesh.load import Mesh
@@ -36,7 +37,7 @@ from synthgen.poses.gsd import gsd_of
 from synthgen.poses.sfm import Placement, Reconstruction, Shot, read_poses
 from synthgen.poses.sfm.common import PHOTO_FORMATS, PhotoLookup
 from synthgen.render.session import Frame
-from synthgen.sensors.rig import Capture, Rig, twin_meta
+from synthgen.sensors.rig import Capture, Rig, twin_distribution, twin_meta
 
 SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 45.0, 180.0  # lit shading of a flight without a sun setting
 # A photo's file -> its member: JPEG kept as JPEG; PNG and TIFF (8 or 16 bits) as PNG, lossless at their depth.
@@ -219,7 +220,18 @@ def photo_member(path: Path, intr: Intrinsics) -> tuple[str, bytes, np.ndarray]:
 class TwinSource:
     """The ``PoseSource`` of a flight: shot i is sample i, rendered as it is."""
 
+    kind: ClassVar[DatasetKind] = TWIN
     rejected = 0
+
+    @staticmethod
+    def statistics(metas: list[dict[str, Any]]) -> dict[str, Any]:
+        """The shots' coverage and their photos' registration (``twin_distribution``)."""
+        return twin_distribution(metas)
+
+    @staticmethod
+    def configured(config: RenderConfig, mesh: Mesh) -> RenderConfig:
+        """A flight's camera and shot count (``configured``)."""
+        return configured(config, mesh)
 
     def __init__(self, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> None:
         self.config = config
@@ -237,6 +249,10 @@ class TwinSource:
         el = math.radians(config.render.sun_elevation if config.render.sun_elevation is not None else SUN_ELEVATION_DEG)
         az = math.radians(config.render.sun_azimuth if config.render.sun_azimuth is not None else SUN_AZIMUTH_DEG)
         self.sun = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
+
+    @classmethod
+    def for_mesh(cls, config: RenderConfig, mesh: Mesh, rig: Rig | None = None) -> TwinSource:
+        return cls(config, mesh, rig)
 
     def first(self, index: int) -> ShotPose:
         shot = self.shots[index]
