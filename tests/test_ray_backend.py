@@ -219,7 +219,7 @@ def test_failing_task_names_its_shard_and_blender_log(ray_env, tmp_path):
     assert result.returncode == 1
     m = re.fullmatch(
         r"synthgen: error: Ray task for shard-(\d{6}) failed: Blender exited unexpectedly "
-        rf"\(see {re.escape(str(out))}/\.synthgen/poses/logs/blender-shard(\d{{6}})\.log\)\n",
+        rf"\(see {re.escape(str(out))}/\.synthgen/logs/blender-shard(\d{{6}})\.log\)\n",
         result.stderr,
     )
     assert m and m[1] == m[2], result.stderr  # the whole of stderr: nothing from Ray about tokens

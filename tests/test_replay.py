@@ -202,6 +202,7 @@ def test_the_render_record_keeps_log_flags_only_when_given(tmp_path):
 def test_a_log_starting_off_the_imu_grid_plans_its_imu(demo, tmp_path):
     """The first frame's IMU window holds only samples inside the trajectory (none before its first pose)."""
     from synthgen.poses.sequence import SequenceSource
+    from synthgen.sensors.imu import SimulatedImu
 
     mesh, _ = demo
     log = write_px4_log(tmp_path / "f.ulg", 0.0123 + np.arange(0, 10, 0.02))
@@ -209,7 +210,11 @@ def test_a_log_starting_off_the_imu_grid_plans_its_imu(demo, tmp_path):
         mesh=str(DEMO_MESH), n=3, out="o", width=32, height=24, trajectory=str(log), frames=3, rate=2.0, imu=200.0,
         anchor=(0.0, 0.0, 40.0),
     )  # fmt: skip
-    plan, imu = SequenceSource.for_mesh(config, mesh).plan(0)
+    source = SequenceSource.for_mesh(config, mesh)
+    plan = source.plan(0)
+    imu_sensor = source.rig.sensor("imu")
+    assert isinstance(imu_sensor, SimulatedImu)
+    imu = imu_sensor.sequence_samples(0, plan.trajectory, plan.times_s)
     assert imu is not None and imu[0, 0] == pytest.approx(0.015) and imu[-1, 0] == pytest.approx(1.01)
     assert plan.times_s[0] == pytest.approx(0.0123)
 
@@ -307,11 +312,11 @@ def test_render_settings_place_a_log_through_the_crs(tmp_path):
     base = dict(mesh=str(mesh_path), n=2, out="o", width=32, height=24, trajectory=str(log), frames=2, rate=5.0)
     geo = RenderConfig.of(**base, crs="EPSG:32632", crs_offset=(e, n))  # the log's origin at the mesh's (0, 0)
     mesh = load_mesh(str(mesh_path), "z")
-    plan, _ = SequenceSource.for_mesh(geo, mesh).plan(0)
+    plan = SequenceSource.for_mesh(geo, mesh).plan(0)
     assert plan.info["placement"] == "georeferenced (EPSG:32632)"
     assert np.abs(plan.poses()[0, :2, 3] - [0.0, 0.0]).max() < 25  # near the origin: the flight's +-20 m
     anchored = RenderConfig.of(**base, crs="EPSG:32632", crs_offset=(e, n), anchor=(50.0, 50.0, 30.0))
-    plan, _ = SequenceSource.for_mesh(anchored, mesh).plan(0)
+    plan = SequenceSource.for_mesh(anchored, mesh).plan(0)
     assert plan.info["placement"] == "anchored"
 
 
@@ -343,7 +348,7 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
     )  # nothing asked of the user beyond the log and the rate
     derived = checked(configured(config, mesh))
     assert (derived.sequence.frames, derived.n, derived.sequence.sequences, derived.log.span) == (8, 8, 1, (1.5, 5.2))
-    plan, _ = SequenceSource.for_mesh(derived, mesh).plan(0)
+    plan = SequenceSource.for_mesh(derived, mesh).plan(0)
     assert np.allclose(plan.times_s, 1.5 + np.arange(8) / 2.0)
     assert plan.info["span"] == {"t_s": [1.5, 5.2], "from": AIRBORNE, "logged_s": [0.0, 6.0], "of": "log"}
     ground = float(caster.surface_height(np.array([[0.0, 0.0]]))[0])
@@ -365,7 +370,7 @@ def test_without_frames_a_px4_log_replays_its_airborne_span(demo, tmp_path):
     # --sequences 2: two equal parts of the same frames; 3: 8 // 3 = 2 frames each, the last 2 left out
     halves = checked(configured(replay_config(log, sequences=2), mesh))
     assert (halves.sequence.frames, halves.n) == (4, 8)
-    second, _ = SequenceSource.for_mesh(halves, mesh).plan(1)
+    second = SequenceSource.for_mesh(halves, mesh).plan(1)
     assert np.allclose(second.times_s, 3.5 + np.arange(4) / 2.0)
     thirds = checked(configured(replay_config(log, sequences=3), mesh))
     assert (thirds.sequence.frames, thirds.n) == (2, 6)
@@ -380,7 +385,7 @@ def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(d
 
     def first_plan(config):
         derived = checked(configured(config, mesh))
-        return derived, SequenceSource.for_mesh(derived, mesh).plan(0)[0]
+        return derived, SequenceSource.for_mesh(derived, mesh).plan(0)
 
     log = write_takeoff_log(tmp_path / "f.ulg")
     derived, plan = first_plan(replay_config(log, span=(2.0, 4.0)))
@@ -407,7 +412,7 @@ def test_a_span_picks_a_window_and_bags_and_pose_files_replay_their_whole_span(d
     log = write_takeoff_log(tmp_path / "c.ulg", capture_times_s=captures)
     derived, plan = first_plan(replay_config(log, at="captures", sequences=2))
     assert derived.sequence.frames == 3 and np.allclose(plan.times_s, captures[2:5], atol=1e-6)  # 6 inside: 1.7..5.1
-    second = SequenceSource.for_mesh(derived, mesh).plan(1)[0]
+    second = SequenceSource.for_mesh(derived, mesh).plan(1)
     assert np.allclose(second.times_s, captures[5:8], atol=1e-6)
 
 

@@ -927,7 +927,7 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     attempts = replanned = 0
     rejected: dict[str, int] = {}
     for s in range(config.sequence.sequences):
-        plan, _ = source.plan(s)
+        plan = source.plan(s)
         T = plan.poses()
         ground = source.caster.surface_height(T[:, :2, 3])
         world = T.copy()
@@ -966,10 +966,10 @@ def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:
         "T_world_from_cam": poses,  # per sequence, K x 4 x 4: the poses the render will use
         "times_s": times,  # per sequence, K: the frames' times
         "panels": panels,
-        "imu_check": source.plan(0)[0].info.get("imu_check"),  # a flight log's: its IMU against the replay
-        "replay": source.plan(0)[0].info.get("span"),  # a replay's window and why (None: --frames from its start)
+        "imu_check": source.plan(0).info.get("imu_check"),  # a flight log's: its IMU against the replay
+        "replay": source.plan(0).info.get("span"),  # a replay's window and why (None: --frames from its start)
         "frames_past_mesh": sum(
-            source.plan(s)[0].info.get("frames_past_mesh", {}).get("count", 0) for s in range(config.sequence.sequences)
+            source.plan(s).info.get("frames_past_mesh", {}).get("count", 0) for s in range(config.sequence.sequences)
         ),
         "config": {"rate": config.sequence.rate, "at": config.log.at},
     }

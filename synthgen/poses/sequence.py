@@ -4,11 +4,11 @@ A job of S sequences of K frames renders samples ``[sK, (s+1)K)`` for sequence s
 ``plan.times_s[k]`` (k / rate from the plan's start). A sequence depends only on (seed, s): its plan
 comes from ``synthgen.poses.planners`` with that key, so workers, Ray and SLURM parts render the same
 bytes. Since the scene is static, what moves with the camera follows from the plan and the
-rendered depth on the host: optical flow to the next frame (``synthgen.sensors.flow``), the IMU along the
-trajectory's analytic derivatives (``synthgen.sensors.imu``), the rig's sensors per frame as for stills. A frame's
-flow waits for the next frame's depth; it is then computed and encoded (its EXR's ZIP compression is
-most of its cost) on a thread of its own beside the next frame's members, on the writer thread while
-Blender renders the frame after: the same bytes as one after the other (``FLOW_BESIDE``).
+rendered depth on the host: optical flow to the next frame (``synthgen.sensors.flow``), the rig's sensors
+per frame as for stills (the IMU, ``synthgen.sensors.imu``, samples the trajectory's analytic derivatives
+between frames). A frame's flow waits for the next frame's depth; it is then computed and encoded (its
+EXR's ZIP compression is most of its cost) on a thread of its own beside the next frame's members, on the
+writer thread while Blender renders the frame after: the same bytes as one after the other (``FLOW_BESIDE``).
 
 A sequence is the unit of work: a shard holds whole sequences, and a sequence that is not wholly
 staged is rendered again from its first frame (same bytes), since a frame's flow needs the next.
@@ -60,7 +60,6 @@ from synthgen.poses.planners import (
 from synthgen.poses.stills import pose_check_mesh
 from synthgen.render.session import Frame
 from synthgen.sensors.flow import forward_flow
-from synthgen.sensors.imu import ImuSettings, add_imu_noise, imu_rng, imu_samples
 from synthgen.sensors.rig import (
     Capture,
     Rig,
@@ -216,11 +215,10 @@ class SequenceSource:
     offset: np.ndarray
     settings: Any
     rig: Rig
-    imu: ImuSettings | None
     rejected: int = 0
     gsd: TextureGsd | None = None  # --texture-gsd: the full mesh's caster and texel footprints
     rolling: RollingShutter | None = None
-    _plans: OrderedDict[int, tuple[FlightPlan, np.ndarray | None]] = field(default_factory=OrderedDict)
+    _plans: OrderedDict[int, FlightPlan] = field(default_factory=OrderedDict)
     _held: dict[int, _Held] = field(default_factory=dict)  # by sequence: touched on the writer thread only
 
     @staticmethod
@@ -253,7 +251,6 @@ class SequenceSource:
             mesh.offset,
             planner_settings(config, intr, mesh),
             config.rig() if rig is None else rig,
-            config.sensors.imu.settings(),
             gsd=gsd_of(config, mesh, caster if checks is mesh else None),
             rolling=RollingShutter.of(effects_of(config), config.seed),
         )
@@ -268,32 +265,15 @@ class SequenceSource:
         for s in range(indices.start // K, -(-indices.stop // K)):
             yield range(s * K, (s + 1) * K)
 
-    def plan(self, sequence: int) -> tuple[FlightPlan, np.ndarray | None]:
-        """The sequence's plan and its whole IMU record (noise carried frame to frame), made once."""
+    def plan(self, sequence: int) -> FlightPlan:
+        """The sequence's plan, made once."""
         if sequence not in self._plans:
             accept = mesh_only(self.caster, self.intr) if self.config.search.precheck else None
             plan = PLANNERS[planner_kind(self.config)](self.settings, self.caster, self.config.seed, sequence, accept)
-            self._plans[sequence] = (plan, self._imu_record(plan))
+            self._plans[sequence] = plan
             while len(self._plans) > PLANS_KEPT:
                 self._plans.popitem(last=False)
         return self._plans[sequence]
-
-    def _imu_record(self, plan: FlightPlan) -> np.ndarray | None:
-        if self.imu is None:
-            return None
-        t = plan.times_s
-        # The first frame's window holds its own instant, where the trajectory has it: a pose file or log
-        # whose first pose is off the IMU's grid has no sample before it (the first window is then empty).
-        # (A sample on the trajectory's start stays in: imu_times_s counts one within 1e-9 periods of the
-        # window's start as on it, so the start is moved 1e-7 periods back; the same samples as before
-        # wherever the first frame is at the trajectory's start.)
-        start = max(float(t[0]) - 1.0 / self.imu.rate_hz, plan.trajectory.t_start_s - 1e-7 / self.imu.rate_hz)
-        samples = imu_samples(plan.trajectory, start, float(t[-1]), self.imu.rate_hz, self.imu.T_cam_from_imu)
-        if self.imu.noise is not None:
-            samples, _ = add_imu_noise(
-                samples, self.imu.noise, self.imu.rate_hz, imu_rng(self.config.seed, plan.sequence)
-            )
-        return samples
 
     def sun(self, sequence: int) -> np.ndarray:
         c = self.config
@@ -304,7 +284,7 @@ class SequenceSource:
 
     def first(self, index: int) -> FramePose:
         sequence, frame = divmod(index, self.frames)
-        plan, _ = self.plan(sequence)
+        plan = self.plan(sequence)
         t = float(plan.times_s[frame])
         T = plan.trajectory.T_from_cam(np.array([t]))[0]
         return FramePose(index, 0, T, self.sun(sequence), sequence, frame, t)
@@ -313,25 +293,25 @@ class SequenceSource:
         """A rolling shutter's rows along the sequence's trajectory, around the frame's time."""
         if self.rolling is None:
             return None
-        plan, _ = self.plan(pose.sequence)
+        plan = self.plan(pose.sequence)
         return self.rolling.along(pose.index, plan.trajectory, pose.t_s, self.intr.height)
 
     def redo(self, pose: FramePose, frame: Frame) -> FramePose | None:
         return None  # the plan checked every frame; holes the render finds stay, with depth 0 there
 
     def encoder(self, pose: FramePose) -> Callable[[Frame], dict[int, dict[str, bytes]]]:
-        plan, imu = self.plan(pose.sequence)
+        plan = self.plan(pose.sequence)
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
             depth = surface_depth(frame.depth)
             if "flow" not in self.config.output.outputs:
-                return {pose.index: self._finish(self._frame(pose, plan, imu, frame, depth))}
+                return {pose.index: self._finish(self._frame(pose, plan, frame, depth))}
             done: dict[int, dict[str, bytes]] = {}
             before = self._held.pop(pose.sequence, None)
             if before is None:
-                held = self._frame(pose, plan, imu, frame, depth)
+                held = self._frame(pose, plan, frame, depth)
             elif not FLOW_BESIDE:
-                held = self._frame(pose, plan, imu, frame, depth)
+                held = self._frame(pose, plan, frame, depth)
                 self._add_flow(before, *self._flow_members(before, pose, depth))
             else:
                 # The previous frame's flow and its encoding on a thread of their own, beside this frame's
@@ -340,7 +320,7 @@ class SequenceSource:
                 # the frame counts as done only once both have returned (an error in either is raised here).
                 with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-flow") as beside:
                     flowed = beside.submit(self._flow_members, before, pose, depth)
-                    held = self._frame(pose, plan, imu, frame, depth)
+                    held = self._frame(pose, plan, frame, depth)
                     self._add_flow(before, *flowed.result())
             if before is not None:
                 done[before.pose.index] = self._finish(before)
@@ -369,9 +349,7 @@ class SequenceSource:
         held.members.update(members)
         held.meta["flow_valid_fraction"] = valid
 
-    def _frame(
-        self, pose: FramePose, plan: FlightPlan, imu: np.ndarray | None, frame: Frame, depth: np.ndarray
-    ) -> _Held:
+    def _frame(self, pose: FramePose, plan: FlightPlan, frame: Frame, depth: np.ndarray) -> _Held:
         """A frame's members but its flow, and its JSON; ``depth`` is its surface depth (``surface_depth``)."""
         camera = self.rig.camera
         motion = None  # motion blur: the trajectory around the frame's instant
@@ -380,7 +358,21 @@ class SequenceSource:
         # What sweeps over time (a scanning sensor's columns) is seen from the pose at its own time, carried on past the
         # plan's ends.
         T_at = swept_poses(plan) if self.rig.scans_mesh else None
-        seen = Capture(pose.index, frame, depth, self.intr, pose.T_local_from_cam, self.caster, T_at, pose.t_s, motion)
+        seen = Capture(
+            pose.index,
+            frame,
+            depth,
+            self.intr,
+            pose.T_local_from_cam,
+            self.caster,
+            T_at,
+            pose.t_s,
+            motion,
+            sequence=pose.sequence,
+            frame_number=pose.frame,
+            trajectory=plan.trajectory,
+            frame_times_s=plan.times_s,
+        )
         members, extra = self.rig.frame_members(seen)
         t = np.array([pose.t_s])
         R = pose.T_local_from_cam[:3, :3]
@@ -408,11 +400,6 @@ class SequenceSource:
                 "rejected": dict(plan.stats.reasons),
                 **plan.info,
             }
-        if imu is not None and self.imu is not None:
-            lo = pose.t_s - 1.0 / self.imu.rate_hz if pose.frame == 0 else float(plan.times_s[pose.frame - 1])
-            window = imu[(imu[:, 0] > lo + 1e-12) & (imu[:, 0] <= pose.t_s + 1e-12)]
-            members.update(encoded({"imu.npy": window}))
-            meta["imu_samples"] = len(window)
         if self.gsd is not None:
             meta.update(self.gsd.of_view(pose.T_local_from_cam, self.intr).as_dict())
         return _Held(pose, depth, members, meta)
@@ -430,7 +417,6 @@ def swept_poses(plan: FlightPlan) -> Callable[[np.ndarray], np.ndarray]:
 
 def sequence_record(config: RenderConfig) -> dict[str, Any]:
     """What the manifest says of a sequence job."""
-    imu = config.sensors.imu.settings()
     return {
         "kind": SEQUENCE.name,
         "sequence": {
@@ -440,7 +426,6 @@ def sequence_record(config: RenderConfig) -> dict[str, Any]:
             "rate_hz": config.sequence.rate,
             **({"at": "captures"} if config.log.at == "captures" else {}),
         },
-        **({"imu": imu.record()} if imu is not None else {}),
     }
 
 

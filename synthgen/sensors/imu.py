@@ -18,8 +18,9 @@ Conventions:
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
 
     from synthgen.camera.trajectory import Trajectory
     from synthgen.sensors.context import JobFacts
+    from synthgen.sensors.rig import Capture
 
 STANDARD_GRAVITY_MPS2 = 9.80665
 GRID_TOL = 1e-9  # in sample periods: a sample this close to a window's end counts as on it
@@ -249,9 +251,9 @@ class ImuConfig(Group):
             for key in self.KEYS.values():
                 settings.pop(key)
 
-    def sensor(self, seed: int) -> None:
-        """None: the sequence source samples the IMU along its trajectory (``settings()``), not the rig."""
-        return None
+    def sensor(self, seed: int) -> SimulatedImu | None:
+        settings = self.settings()
+        return None if settings is None else SimulatedImu(settings, seed)
 
 
 def imu_rng(seed: int, sequence: int) -> np.random.Generator:
@@ -280,3 +282,52 @@ def add_imu_noise(
     noisy = np.array(samples, dtype=np.float64, copy=True)
     noisy[:, 1:] += bias + draws[:, 6:] * white
     return noisy, bias
+
+
+RECORDS_KEPT = 4  # sequences' records cached: a worker renders its sequences one after the other
+
+
+@dataclass
+class SimulatedImu:
+    """A sequence job's IMU (``--imu HZ``): each sequence's samples from its trajectory's analytic derivatives,
+    noise carried frame to frame (drawn from (seed, sequence) alone), made once per sequence; each frame holds
+    those since the frame before (the first frame: one period back, where the trajectory has it)."""
+
+    settings: ImuSettings
+    seed: int
+    key: ClassVar[str] = "imu"
+    flat_meta: ClassVar[bool] = True  # a frame's ``imu_samples`` in its JSON itself, as sequences have had it
+    _records: OrderedDict[int, np.ndarray] = field(default_factory=OrderedDict, repr=False, compare=False)
+
+    def record(self) -> dict[str, Any]:
+        """The rate, the mount, the noise and the conventions, as the manifest states them."""
+        return self.settings.record()
+
+    def sequence_samples(self, sequence: int, trajectory: Trajectory, frame_times_s: np.ndarray) -> np.ndarray:
+        """The whole sequence's samples (M x 7: t, specific force, angular rate), made once."""
+        if sequence not in self._records:
+            rate = self.settings.rate_hz
+            t = frame_times_s
+            # The first frame's window holds its own instant, where the trajectory has it: a pose file or log
+            # whose first pose is off the IMU's grid has no sample before it (the first window is then empty).
+            # (A sample on the trajectory's start stays in: imu_times_s counts one within 1e-9 periods of the
+            # window's start as on it, so the start is moved 1e-7 periods back; the same samples as before
+            # wherever the first frame is at the trajectory's start.)
+            start = max(float(t[0]) - 1.0 / rate, trajectory.t_start_s - 1e-7 / rate)
+            samples = imu_samples(trajectory, start, float(t[-1]), rate, self.settings.T_cam_from_imu)
+            if self.settings.noise is not None:
+                samples, _ = add_imu_noise(samples, self.settings.noise, rate, imu_rng(self.seed, sequence))
+            self._records[sequence] = samples
+            while len(self._records) > RECORDS_KEPT:
+                self._records.popitem(last=False)
+        return self._records[sequence]
+
+    def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The frame's samples: those since the frame before."""
+        if capture.trajectory is None or capture.frame_times_s is None or capture.sequence is None:
+            raise SynthgenError("the IMU samples a sequence's motion: it has no samples for a still")
+        samples = self.sequence_samples(capture.sequence, capture.trajectory, capture.frame_times_s)
+        k = capture.frame_number or 0
+        lo = capture.t_s - 1.0 / self.settings.rate_hz if k == 0 else float(capture.frame_times_s[k - 1])
+        window = samples[(samples[:, 0] > lo + 1e-12) & (samples[:, 0] <= capture.t_s + 1e-12)]
+        return {"imu.npy": window}, {"imu_samples": len(window)}

@@ -26,6 +26,7 @@ from synthgen.dataset.members import encoded
 from synthgen.render.session import Frame
 
 if TYPE_CHECKING:
+    from synthgen.camera.trajectory import Trajectory
     from synthgen.mesh.raycast import RayCaster
 
 REJECTION_KINDS = ("no_surface", "precheck", "render")
@@ -79,6 +80,12 @@ class Capture:
     T_local_from_cam_at: Callable[[np.ndarray], np.ndarray] | None = None
     t_s: float = 0.0
     motion: FrameMotion | None = None  # the camera's motion around the frame's instant (motion blur)
+    # A sequence frame's place in its flight, for what samples the motion between frames (inertial sensors): the
+    # sequence, the frame's number in it, the flown trajectory and every frame's time; None for a still.
+    sequence: int | None = None
+    frame_number: int | None = None
+    trajectory: Trajectory | None = None
+    frame_times_s: np.ndarray | None = None
 
 
 class Sensor(Protocol):
@@ -86,6 +93,8 @@ class Sensor(Protocol):
     dataset, and what it adds to each frame."""
 
     key: ClassVar[str]
+    # (Optional) ``flat_meta = True``: its JSON entry's keys go to the sample's JSON itself, not under ``key``
+    # (a sensor whose datasets have always had its entry there).
 
     def record(self) -> dict[str, Any]: ...
 
@@ -135,7 +144,11 @@ class Rig:
         if capture.frame.normal is not None:
             values["normal.exr"] = capture.frame.normal
         for sensor in self.sensors:
-            added, meta[sensor.key] = sensor.members(capture)
+            added, entry = sensor.members(capture)
+            if getattr(sensor, "flat_meta", False):
+                meta.update(entry)
+            else:
+                meta[sensor.key] = entry
             values.update(added)
         return encoded(values), meta
 
