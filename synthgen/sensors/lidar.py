@@ -523,11 +523,7 @@ class LidarConfig(Group):
 
     def load(self) -> tuple[LidarModel, np.ndarray] | None:
         """The model and T_cam_from_lidar a job scans with (None: no LiDAR), checked."""
-        if self.model is None:
-            if self.extrinsics is not None:
-                raise SynthgenError("--lidar-extrinsics needs --lidar PRESET|FILE")
-            return None
-        return load_model(self.model), MOUNT.T_cam_from_sensor(self.extrinsics)
+        return MOUNT.model_and_mount(self.model, self.extrinsics, load_model, "PRESET|FILE")
 
     def check(self, job: JobFacts) -> None:
         """The model and the mount."""
@@ -536,12 +532,7 @@ class LidarConfig(Group):
     def record(self, settings: dict[str, Any], job: JobFacts) -> None:
         """Its entries of the job's record: the model's numbers and the mount; none without a LiDAR (the
         records datasets had before it existed)."""
-        loaded = self.load()
-        if loaded is None:
-            settings.pop("lidar")
-            settings.pop("lidar_extrinsics")
-        else:
-            settings["lidar"], settings["lidar_extrinsics"] = loaded[0].as_dict(), loaded[1].ravel().tolist()
+        MOUNT.record(settings, self.load())
 
     def sensor(self, seed: int) -> SimulatedLidar | None:
         loaded = self.load()

@@ -502,11 +502,7 @@ class RadarConfig(Group):
 
     def load(self) -> tuple[RadarModel, np.ndarray] | None:
         """The model and T_cam_from_radar a job simulates with (None: no radar), checked."""
-        if self.model is None:
-            if self.extrinsics is not None:
-                raise SynthgenError("--radar-extrinsics needs --radar PRESET|FILE.yaml")
-            return None
-        return load_model(self.model), MOUNT.T_cam_from_sensor(self.extrinsics)
+        return MOUNT.model_and_mount(self.model, self.extrinsics, load_model, "PRESET|FILE.yaml")
 
     def check(self, job: JobFacts) -> None:
         """The model, the mount, and a camera it can read: each frame's depth is seen from one pose."""
@@ -521,12 +517,7 @@ class RadarConfig(Group):
     def record(self, settings: dict[str, Any], job: JobFacts) -> None:
         """Its entries of the job's record: what the returns depend on, the model's numbers (not the name of
         its file); none without a radar."""
-        loaded = self.load()
-        if loaded is None:
-            settings.pop("radar")
-            settings.pop("radar_extrinsics")
-        else:
-            settings["radar"], settings["radar_extrinsics"] = loaded[0].as_dict(), loaded[1].ravel().tolist()
+        MOUNT.record(settings, self.load())
 
     def sensor(self, seed: int) -> SimulatedRadar | None:
         loaded = self.load()
