@@ -39,19 +39,6 @@ UP_AXES = ("z", "y")
 OUTPUTS = ("rgb", "depth", "normal", "flow")  # what a sample may hold, in this order; rgb and depth always
 DEFAULT_OUTPUTS = ("rgb", "depth")
 TRAJECTORIES = ("random", "survey", "orbit")  # planned flights; anything else names a TUM or timed poses CSV file
-# What only a sequence job uses: a stills or flight dataset's record leaves them out.
-SEQUENCE_SETTINGS = (
-    "trajectory",
-    "sequences",
-    "frames",
-    "rate",
-    "max_speed",
-    "max_accel",
-    "max_yaw_rate",
-    "flight_height",
-    "flight_speed",
-    "orbit_radius",
-)
 # What only a sequence flown from a flight log uses: left out of the record where not given, so that
 # the records of other sequence jobs stay as they were.
 # (--altitude-offset, --crs and --crs-offset are PLACEMENT_SETTINGS, shared with photo folders.)
@@ -60,9 +47,6 @@ AT_CHOICES = ("rate", "captures")
 # What only a replay (--trajectory FILE: a flight log or a pose file) uses: left out of the record while
 # unset (``span`` None, ``strict`` False), so that the records of jobs made before they existed stay as they were.
 REPLAY_SETTINGS = ("span", "strict")
-
-# How a photo folder's GPS lands on the mesh: left out of a record while unset.
-PLACEMENT_SETTINGS = ("crs", "crs_offset", "altitude_reference", "altitude_offset")
 
 
 @dataclass(frozen=True)
@@ -170,6 +154,12 @@ class LogConfig(Group):
     # or is rendered with depth 0 there (the default: a replay is a record).
     span: tuple[float, ...] | None = None
     strict: bool = False
+
+
+# What only a sequence job uses (its group's): a stills or flight dataset's record leaves them out.
+SEQUENCE_SETTINGS = tuple(paths(SequenceConfig))
+# How a photo folder's GPS lands on the mesh (its group's): left out of a record while unset.
+PLACEMENT_SETTINGS = tuple(paths(PlacementConfig))
 
 
 @dataclass(frozen=True)
