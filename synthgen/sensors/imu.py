@@ -287,7 +287,7 @@ def add_imu_noise(
 RECORDS_KEPT = 4  # sequences' records cached: a worker renders its sequences one after the other
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimulatedImu:
     """A sequence job's IMU (``--imu HZ``): each sequence's samples from its trajectory's analytic derivatives,
     noise carried frame to frame (drawn from (seed, sequence) alone), made once per sequence; each frame holds
