@@ -48,6 +48,7 @@ from common import REPO, dsm_terrain, job_seconds, write_obj  # type: ignore[imp
 import synthgen.dataset.codec as codec
 import synthgen.poses.sequence as sequence
 import synthgen.render.session as session
+import synthgen.sensors.flow as flow_sensor
 from synthgen.config import RenderConfig
 
 DEMO = REPO / "meshes" / "demo_terrain.obj"
@@ -82,7 +83,7 @@ def instrument() -> None:
     proxy = Cv2("cv2")
     proxy.imencode = timed(lambda ext, img, *a: "flow mask PNG" if img.ndim == 2 else "RGB PNG", cv2.imencode)
     codec.cv2 = proxy  # type: ignore[assignment]
-    sequence.forward_flow = timed("forward_flow", sequence.forward_flow)
+    flow_sensor.forward_flow = timed("forward_flow", flow_sensor.forward_flow)  # the rig's flow sensor's
     src = sequence.SequenceSource
     src._frame = timed("frame's members (all)", src._frame)  # type: ignore[method-assign]
     encoder = src.encoder

@@ -462,7 +462,12 @@ class RenderConfig(Group):
 
         effects = effects_of(self)
         camera = None if effects is None else SimulatedCamera(effects, self.seed)
-        return Rig(camera, self.sensors.sensors(self))
+        pairs = []
+        if "flow" in self.output.outputs:  # a sequence's optical flow, each frame's to the next
+            from synthgen.sensors.flow import SimulatedFlow
+
+            pairs.append(SimulatedFlow())
+        return Rig(camera, self.sensors.sensors(self), tuple(pairs))
 
     def to_dict(self) -> dict[str, Any]:
         """The settings by their flat names, as JSON holds them (lists for tuples)."""

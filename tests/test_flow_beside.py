@@ -21,6 +21,7 @@ import pytest
 
 import synthgen.dataset.codec as codec
 import synthgen.poses.sequence as sequence
+import synthgen.sensors.flow as flow_sensor
 from synthgen.dataset.codec import decode_flow_exr, encode_depth_exr, encode_flow_exr, encode_png
 from synthgen.mesh.load import load_mesh
 from synthgen.render.session import Frame
@@ -228,7 +229,7 @@ def test_an_error_in_the_flow_thread_is_raised_and_leaves_its_frame_undone(sourc
         calls.append(threading.current_thread().name)
         raise RuntimeError("flow failed")
 
-    monkeypatch.setattr(sequence, "forward_flow", failing)
+    monkeypatch.setattr(flow_sensor, "forward_flow", failing)  # what the rig's flow sensor computes with
     assert src.encoder(src.first(0))(frames[0]) == {}  # held for the next frame's depth
     with pytest.raises(RuntimeError, match="flow failed"):
         src.encoder(src.first(1))(frames[1])

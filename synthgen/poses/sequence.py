@@ -35,7 +35,7 @@ from synthgen.camera.model import Intrinsics
 from synthgen.camera.motion import T_from_cam_extrapolated, along_trajectory
 from synthgen.camera.pose import sun_vector
 from synthgen.camera.rolling import RollingShutter
-from synthgen.camera.trajectory import MotionLimits, off_nadir_deg, world_from_local
+from synthgen.camera.trajectory import MotionLimits, off_nadir_deg
 from synthgen.camera.visibility import surface_depth
 from synthgen.config import TRAJECTORIES, RenderConfig, effects_of, intrinsics_of
 from synthgen.dataset.kinds import SEQUENCE, DatasetKind
@@ -59,7 +59,6 @@ from synthgen.poses.planners import (
 )
 from synthgen.poses.stills import pose_check_mesh
 from synthgen.render.session import Frame
-from synthgen.sensors.flow import forward_flow
 from synthgen.sensors.rig import (
     Capture,
     Rig,
@@ -198,7 +197,7 @@ class _Held:
     """A rendered frame waiting for the next one (its flow needs the next frame's depth)."""
 
     pose: FramePose
-    depth: np.ndarray
+    capture: Capture  # what the rig saw of it
     members: dict[str, bytes]
     meta: dict[str, Any]
 
@@ -303,25 +302,25 @@ class SequenceSource:
         plan = self.plan(pose.sequence)
 
         def encode(frame: Frame) -> dict[int, dict[str, bytes]]:
-            depth = surface_depth(frame.depth)
-            if "flow" not in self.config.output.outputs:
-                return {pose.index: self._finish(self._frame(pose, plan, frame, depth))}
+            seen = self._capture(pose, plan, frame, surface_depth(frame.depth))
+            if not self.rig.pairs:
+                return {pose.index: self._finish(self._frame(pose, plan, seen))}
             done: dict[int, dict[str, bytes]] = {}
             before = self._held.pop(pose.sequence, None)
             if before is None:
-                held = self._frame(pose, plan, frame, depth)
+                held = self._frame(pose, plan, seen)
             elif not FLOW_BESIDE:
-                held = self._frame(pose, plan, frame, depth)
-                self._add_flow(before, *self._flow_members(before, pose, depth))
+                held = self._frame(pose, plan, seen)
+                self._add_pair(before, *self.rig.pair_members(before.capture, seen))
             else:
                 # The previous frame's flow and its encoding on a thread of their own, beside this frame's
                 # members: both are pure functions of their inputs (the same bytes as one after the
                 # other), both spend their time in OpenCV, NumPy and OpenEXR, which release the GIL, and
                 # the frame counts as done only once both have returned (an error in either is raised here).
                 with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-flow") as beside:
-                    flowed = beside.submit(self._flow_members, before, pose, depth)
-                    held = self._frame(pose, plan, frame, depth)
-                    self._add_flow(before, *flowed.result())
+                    flowed = beside.submit(self.rig.pair_members, before.capture, seen)
+                    held = self._frame(pose, plan, seen)
+                    self._add_pair(before, *flowed.result())
             if before is not None:
                 done[before.pose.index] = self._finish(before)
             if pose.frame == self.frames - 1:
@@ -332,33 +331,21 @@ class SequenceSource:
 
         return encode
 
-    def _flow_members(self, before: _Held, pose: FramePose, depth: np.ndarray) -> tuple[dict[str, bytes], float]:
-        """The flow of the held frame to the next (``pose``, its surface ``depth``): its members, encoded,
-        and the share of its pixels valid."""
-        flow, mask = forward_flow(
-            before.depth,
-            self.intr,
-            world_from_local(before.pose.T_local_from_cam, self.offset),
-            world_from_local(pose.T_local_from_cam, self.offset),
-            depth,
-        )
-        return encoded({"flow.exr": flow, "flow_mask.png": mask}), float((mask == 0).mean())
-
     @staticmethod
-    def _add_flow(held: _Held, members: dict[str, bytes], valid: float) -> None:
+    def _add_pair(held: _Held, members: dict[str, bytes], meta: dict[str, Any]) -> None:
         held.members.update(members)
-        held.meta["flow_valid_fraction"] = valid
+        held.meta.update(meta)
 
-    def _frame(self, pose: FramePose, plan: FlightPlan, frame: Frame, depth: np.ndarray) -> _Held:
-        """A frame's members but its flow, and its JSON; ``depth`` is its surface depth (``surface_depth``)."""
+    def _capture(self, pose: FramePose, plan: FlightPlan, frame: Frame, depth: np.ndarray) -> Capture:
+        """What the rig sees of a frame; ``depth`` is its surface depth (``surface_depth``)."""
         camera = self.rig.camera
         motion = None  # motion blur: the trajectory around the frame's instant
         if camera is not None and camera.effects.moves:
             motion = along_trajectory(plan.trajectory, pose.t_s)
-        # What sweeps over time (a scanning sensor's columns) is seen from the pose at its own time, carried on past the
-        # plan's ends.
+        # What sweeps over time (a scanning sensor's columns) is seen from the pose at its own time, carried on
+        # past the plan's ends.
         T_at = swept_poses(plan) if self.rig.scans_mesh else None
-        seen = Capture(
+        return Capture(
             pose.index,
             frame,
             depth,
@@ -372,7 +359,12 @@ class SequenceSource:
             frame_number=pose.frame,
             trajectory=plan.trajectory,
             frame_times_s=plan.times_s,
+            offset=self.offset,
         )
+
+    def _frame(self, pose: FramePose, plan: FlightPlan, seen: Capture) -> _Held:
+        """A frame's members but those of the rig's pair sensors (its flow), and its JSON."""
+        depth = seen.depth
         members, extra = self.rig.frame_members(seen)
         t = np.array([pose.t_s])
         R = pose.T_local_from_cam[:3, :3]
@@ -402,7 +394,7 @@ class SequenceSource:
             }
         if self.gsd is not None:
             meta.update(self.gsd.of_view(pose.T_local_from_cam, self.intr).as_dict())
-        return _Held(pose, depth, members, meta)
+        return _Held(pose, seen, members, meta)
 
     def _finish(self, held: _Held) -> dict[str, bytes]:
         return {**held.members, **encoded({"json": held.meta})}

@@ -39,12 +39,17 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import cv2
 import numpy as np
 
 from synthgen.camera.model import Distortion, Intrinsics, rays_through
 from synthgen.camera.visibility import BACKGROUND_DEPTH
+
+if TYPE_CHECKING:
+    from synthgen.sensors.rig import Capture
 
 VALID, LEAVES, OCCLUDED, NO_SURFACE = 0, 1, 2, 3
 OCCLUSION_TOLERANCE = 0.01  # relative depth: see the module's docstring
@@ -329,3 +334,28 @@ def flow_to_color(flow: np.ndarray, mask: np.ndarray | None = None, max_flow: fl
     rgb = (255.0 * col).astype(np.uint8)  # truncation, as the original's (int)
     rgb[~known] = 0
     return rgb
+
+
+@dataclass(frozen=True)
+class SimulatedFlow:
+    """A sequence's optical flow (``--outputs flow``), a pair sensor of the rig: each frame's flow to the next
+    (``forward_flow`` of the frame's depth, the two poses and the next frame's depth), added once the next
+    frame is seen; the last frame of a sequence has none."""
+
+    key: ClassVar[str] = "flow"
+
+    def pair_members(self, capture: Capture, following: Capture) -> tuple[dict[str, bytes], dict[str, Any]]:
+        """The flow of ``capture`` to ``following``: its members, encoded (its EXR's ZIP compression is most of
+        the cost), and the share of its pixels valid (``flow_valid_fraction`` in the frame's JSON)."""
+        from synthgen.camera.trajectory import world_from_local  # scipy's splines: for a sequence only
+        from synthgen.dataset.members import encoded
+
+        offset = np.zeros(3) if capture.offset is None else capture.offset
+        flow, mask = forward_flow(
+            capture.depth,
+            capture.intr,
+            world_from_local(capture.T_local_from_cam, offset),
+            world_from_local(following.T_local_from_cam, offset),
+            following.depth,
+        )
+        return encoded({"flow.exr": flow, "flow_mask.png": mask}), {"flow_valid_fraction": float((mask == 0).mean())}

@@ -86,6 +86,7 @@ class Capture:
     frame_number: int | None = None
     trajectory: Trajectory | None = None
     frame_times_s: np.ndarray | None = None
+    offset: np.ndarray | None = None  # the mesh's recentring: world = local + offset (None: 0)
 
 
 class Sensor(Protocol):
@@ -101,6 +102,15 @@ class Sensor(Protocol):
     def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]: ...
 
 
+class PairSensor(Protocol):
+    """A sensor of a sequence's frame pairs: what it adds to a frame once the next frame is seen (optical flow
+    to the next frame); its JSON entry's keys go to the frame's JSON itself."""
+
+    key: ClassVar[str]
+
+    def pair_members(self, capture: Capture, following: Capture) -> tuple[dict[str, bytes], dict[str, Any]]: ...
+
+
 @dataclass(frozen=True)
 class Rig:
     """A job's camera effects and sensors, built once from its settings (``RenderConfig.rig()``), their entries
@@ -108,6 +118,7 @@ class Rig:
 
     camera: SimulatedCamera | None = None
     sensors: tuple[Sensor, ...] = ()
+    pairs: tuple[PairSensor, ...] = ()  # a sequence's: each frame waits for the next (``pair_members``)
 
     def sensor(self, key: str) -> Sensor | None:
         return next((s for s in self.sensors if s.key == key), None)
@@ -116,6 +127,17 @@ class Rig:
     def scans_mesh(self) -> bool:
         """Whether a sensor casts rays into the host's mesh (its shots need the caster)."""
         return any(getattr(s, "casts_rays", False) for s in self.sensors)
+
+    def pair_members(self, capture: Capture, following: Capture) -> tuple[dict[str, bytes], dict[str, Any]]:
+        """What the pair sensors add to a frame (``capture``) once the next (``following``) is seen: its members,
+        encoded, and its JSON's entries."""
+        members: dict[str, bytes] = {}
+        meta: dict[str, Any] = {}
+        for sensor in self.pairs:
+            added, entry = sensor.pair_members(capture, following)
+            members.update(added)
+            meta.update(entry)
+        return members, meta
 
     def record(self) -> dict[str, Any]:
         """The manifest's entries of the camera's effects and the sensors, by key."""
