@@ -379,7 +379,7 @@ def test_sequence_rows_along_the_trajectory(tmp_path):
     )
     render(config, progress=False)
     mesh = load_mesh(DEMO_MESH)
-    plan, _ = SequenceSource.for_mesh(config.resolved(), mesh).plan(0)
+    plan = SequenceSource.for_mesh(config.resolved(), mesh).plan(0)
     traj = plan.trajectory
     tm = trimesh.load(str(DEMO_MESH), force="mesh", process=False)
     for meta, depth in read_samples(tmp_path / "seq"):
