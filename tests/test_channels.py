@@ -57,6 +57,8 @@ def examples() -> dict[str, object]:
         "flow.exr": rng.normal(scale=4.0, size=(H, W, 2)).astype(np.float32),
         "flow_mask.png": rng.integers(0, 4, (H, W), dtype=np.uint8),
         "imu.npy": np.column_stack([t, rng.normal(size=(5, 6))]),
+        "labels.png": rng.integers(0, 300, (H, W)).astype(np.uint16),
+        "instances.png": rng.integers(0, 65536, (H, W), dtype=np.uint16),
         "photo.png": rng.integers(0, 65536, (H, W, 3), dtype=np.uint16),
         "json": {"index": 3, "K": [[1.0, 0.0, 2.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]], "name": "x"},
     }
@@ -87,6 +89,12 @@ def test_encoders_write_the_documented_formats():
     assert np.load(io.BytesIO(data["radar.npy"])).dtype == np.float32
     mask = cv2.imdecode(np.frombuffer(data["flow_mask.png"], np.uint8), cv2.IMREAD_UNCHANGED)
     assert mask.ndim == 2 and np.array_equal(mask, values["flow_mask.png"])
+    for suffix in ("labels.png", "instances.png"):  # single-channel 16-bit PNGs, as OpenCV and Pillow read them
+        codes = cv2.imdecode(np.frombuffer(data[suffix], np.uint8), cv2.IMREAD_UNCHANGED)
+        assert codes.dtype == np.uint16 and np.array_equal(codes, values[suffix])
+        from PIL import Image
+
+        assert np.array_equal(np.asarray(Image.open(io.BytesIO(data[suffix]))), values[suffix])
 
 
 def test_every_channel_declares_where_it_comes_from_and_images_their_hooks():
@@ -95,7 +103,7 @@ def test_every_channel_declares_where_it_comes_from_and_images_their_hooks():
         assert m.asked_by and m.about, m.suffix
         assert (m.flip_horizontal is None) == (m.resize is None), f"{m.suffix}: a flip without a resize, or back"
     images = {m.name for m in MEMBERS if m.image}
-    assert images == {"rgb", "depth", "normal", "flow", "flow_mask", "photo"}
+    assert images == {"rgb", "depth", "normal", "flow", "flow_mask", "labels", "instances", "photo"}
 
 
 def test_the_reader_s_sample_has_a_field_per_channel():

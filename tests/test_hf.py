@@ -39,13 +39,20 @@ RENDER = (
     "cpu",
     "--quiet",
 )
-FIELDS = ("rgb", "depth", "normal", "radar", "flow", "flow_mask", "imu")
+FIELDS = ("rgb", "depth", "normal", "radar", "flow", "flow_mask", "imu", "labels", "instances")
 
 
 @pytest.fixture(scope="module")
 def sequence(tmp_path_factory) -> Path:
+    """A sequence with every kind of member: labels (random classes and instances per triangle: 16-bit PNGs) too."""
+    from synthgen.mesh.load import load_mesh
+
     out = tmp_path_factory.mktemp("hf") / "seq"
-    done = run_cli(*RENDER, "--out", str(out))
+    faces = out.parent / "faces.npy"
+    rng = np.random.default_rng(3)
+    n = len(load_mesh(DEMO_MESH).faces)
+    np.save(faces, np.column_stack([rng.integers(1, 400, n), rng.integers(0, 9, n)]))
+    done = run_cli(*RENDER, "--labels", str(faces), "--out", str(out))
     assert done.returncode == 0, done.stderr
     return out
 
@@ -75,6 +82,8 @@ def test_card_header_and_the_directory_stays_a_dataset(sequence):
         "flow.exr",
         "flow_mask.png",
         "imu.npy",
+        "labels.png",
+        "instances.png",
         "json",
         "__key__",
         "__url__",
@@ -84,7 +93,8 @@ def test_card_header_and_the_directory_stays_a_dataset(sequence):
     problems, checked = verify(sequence)
     assert problems == [] and checked == 3
     before = text
-    again = run_cli(*RENDER, "--out", str(sequence))  # resume: the card does not make the directory foreign
+    # resume: the card does not make the directory foreign
+    again = run_cli(*RENDER, "--labels", str(sequence.parent / "faces.npy"), "--out", str(sequence))
     assert again.returncode == 0, again.stderr
     assert (sequence / "README.md").read_text() == before
 

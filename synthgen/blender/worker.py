@@ -10,7 +10,9 @@ Requests: {"op": "setup", ...scene..., "camera_shader": OSL source or null, "nor
 optional "custom_camera": true (frames bring camera shaders of their own: a rolling shutter)},
 then {"op": "render", "matrix_world", "y_stretch", "sun", "path", optional "lens" (a camera of its own: the
 setup's lens_mm, sensor_width_mm, shift_x, shift_y, camera_shader)}, then {"op": "quit"}; or
-{"op": "export_triangles", "mesh", "out"} (the host's triangles of a file only Blender reads).
+{"op": "export_triangles", "mesh", "out"} (the host's triangles of a file only Blender reads), or
+{"op": "export_polygons", "mesh", "local_from_file", "out"} (each polygon's triangles and material, in the
+order the setup's optional "face_aov" numbers them: the polygon's id, 1-based, written to that value AOV).
 Every request gets one answer: {"ok": true, ...} or {"ok": false, "error"}.
 The setup answer's "warnings" lists what the user should hear about (textures that would not load).
 """
@@ -261,14 +263,11 @@ def _setup_materials(objects, shading, folder):
     return notes
 
 
-def _add_normal_aov(scene, objects, name):
-    """Write every surface's geometric normal (world space) to a colour AOV called ``name``.
-
-    Not Cycles' Normal pass: that is the shading normal, interpolated across faces wherever the export
-    is smooth-shaded (OBJ ``vn`` and ``s 1``), measured 5 deg off the faces on a coarse terrain and up
-    to 58 deg where the export's winding is inconsistent. The AOV leaves the shading as it is."""
+def _add_aov(scene, objects, name, kind, source):
+    """A ``kind`` ("COLOR" or "VALUE") AOV called ``name``, written by every material from the output socket that
+    ``source(nodes)`` adds to its node tree (each material once, however many objects share it)."""
     aov = scene.view_layers[0].aovs.add()
-    aov.name, aov.type = name, "COLOR"
+    aov.name, aov.type = name, kind
     done = set()
     for obj in objects:
         for mat in obj.data.materials:
@@ -276,12 +275,90 @@ def _add_normal_aov(scene, objects, name):
                 continue
             done.add(mat.name)
             nodes = mat.node_tree.nodes
-            geometry, out = nodes.new("ShaderNodeNewGeometry"), nodes.new("ShaderNodeOutputAOV")
+            socket, out = source(nodes), nodes.new("ShaderNodeOutputAOV")
             if hasattr(out, "aov_name"):
                 out.aov_name = name
             else:  # Blender 3.4: the AOV's name shadows the node's
                 out.name = name
-            mat.node_tree.links.new(geometry.outputs["True Normal"], out.inputs["Color"])
+            mat.node_tree.links.new(socket, out.inputs["Color" if kind == "COLOR" else "Value"])
+
+
+def _add_normal_aov(scene, objects, name):
+    """Write every surface's geometric normal (world space) to a colour AOV called ``name``.
+
+    Not Cycles' Normal pass: that is the shading normal, interpolated across faces wherever the export
+    is smooth-shaded (OBJ ``vn`` and ``s 1``), measured 5 deg off the faces on a coarse terrain and up
+    to 58 deg where the export's winding is inconsistent. The AOV leaves the shading as it is."""
+    _add_aov(scene, objects, name, "COLOR", lambda nodes: nodes.new("ShaderNodeNewGeometry").outputs["True Normal"])
+
+
+def _single_user(objects):
+    """Objects that share a mesh each get their own copy (a polygon's id is per object)."""
+    users = {}
+    for obj in objects:
+        users[obj.data.name] = users.get(obj.data.name, 0) + 1
+    for obj in objects:
+        if users[obj.data.name] > 1:
+            obj.data = obj.data.copy()
+
+
+def _add_face_aov(scene, objects, name):
+    """Write each polygon's id (1-based, over the objects in import order; exact in float32 below 2^24) to a
+    value AOV called ``name``: a face attribute read by every material, so that the host can tell which polygon
+    each pixel's first hit is on, from the same camera ray as the depth."""
+    _single_user(objects)
+    base = 0
+    for obj in objects:
+        mesh = obj.data
+        attribute = mesh.attributes.new(name, "FLOAT", "FACE")
+        attribute.data.foreach_set("value", array.array("f", range(base + 1, base + len(mesh.polygons) + 1)))
+        base += len(mesh.polygons)
+
+    def face_id(nodes):
+        node = nodes.new("ShaderNodeAttribute")
+        node.attribute_type, node.attribute_name = "GEOMETRY", name
+        return node.outputs["Fac"]
+
+    _add_aov(scene, objects, name, "VALUE", face_id)
+
+
+def export_polygons(req):
+    """Import a file as the setup does and write, for the face AOV's polygons in their order, each polygon's
+    triangles (the local frame), the polygon each triangle is of, and each polygon's material (an index into
+    the answer's "materials", the names as imported; -1: none)."""
+    _reset_scene()
+    objects = _import_mesh(req["mesh"], req["local_from_file"], [])
+    _single_user(objects)
+    vertices, triangles = array.array("f"), array.array("i")
+    polygon_of, material_of = array.array("i"), array.array("i")
+    names = {}
+    base = 0
+    for obj in objects:
+        mesh = obj.data.copy()
+        mesh.transform(obj.matrix_world)
+        mesh.calc_loop_triangles()
+        co = array.array("f", [0.0]) * (3 * len(mesh.vertices))
+        mesh.vertices.foreach_get("co", co)
+        tri = array.array("i", [0]) * (3 * len(mesh.loop_triangles))
+        mesh.loop_triangles.foreach_get("vertices", tri)
+        poly = array.array("i", [0]) * len(mesh.loop_triangles)
+        mesh.loop_triangles.foreach_get("polygon_index", poly)
+        mat = array.array("i", [0]) * len(mesh.polygons)
+        mesh.polygons.foreach_get("material_index", mat)
+        own = [names.setdefault(m.name, len(names)) if m is not None else -1 for m in mesh.materials]
+        first = len(vertices) // 3
+        triangles.extend(tri if first == 0 else array.array("i", (i + first for i in tri)))
+        vertices.extend(co)
+        polygon_of.extend(poly if base == 0 else array.array("i", (p + base for p in poly)))
+        material_of.extend(array.array("i", (own[m] if 0 <= m < len(own) else -1 for m in mat)))
+        base += len(mesh.polygons)
+        bpy.data.meshes.remove(mesh)
+    out = {k: os.path.join(req["out"], k + ".npy") for k in ("vertices", "faces", "polygon", "material")}
+    _write_npy(out["vertices"], vertices, "f4", 3)
+    _write_npy(out["faces"], triangles, "i4", 3)
+    _write_npy(out["polygon"], polygon_of, "i4", 1)
+    _write_npy(out["material"], material_of, "i4", 1)
+    return {**out, "polygons": base, "materials": sorted(names, key=names.get)}
 
 
 def _write_npy(path, values, dtype, columns):
@@ -528,6 +605,8 @@ class Session:
         notes += _setup_materials(objects, req["shading"], os.path.dirname(req["mesh"]))
         if req.get("normal_aov"):
             _add_normal_aov(scene, objects, req["normal_aov"])
+        if req.get("face_aov"):
+            _add_face_aov(scene, objects, req["face_aov"])
         self.sun = _setup_job(scene, req)
         self.camera = scene.camera
         self._lens(req)
@@ -573,6 +652,16 @@ class Session:
         bpy.ops.render.render(write_still=True)
         if not os.path.exists(req["path"]):
             raise RuntimeError("Blender wrote no image to " + req["path"])
+        if req.get("faces_path"):
+            # Several samples a pixel average the face AOV over the polygons they see, while the depth is the
+            # first sample's (the pixel centre's): one sample again gives that sample's polygon.
+            samples = self.scene.cycles.samples
+            self.scene.cycles.samples = 1
+            self.scene.render.filepath = req["faces_path"]
+            try:
+                bpy.ops.render.render(write_still=True)
+            finally:
+                self.scene.cycles.samples = samples
         return {"path": req["path"]}
 
     def close(self):
@@ -601,7 +690,12 @@ def main():
         if op == "quit":
             break
         try:
-            ops = {"setup": session.setup, "render": session.render, "export_triangles": export_triangles}
+            ops = {
+                "setup": session.setup,
+                "render": session.render,
+                "export_triangles": export_triangles,
+                "export_polygons": export_polygons,
+            }
             result = ops[op](req)
             result["ok"] = True
         except Exception as exc:

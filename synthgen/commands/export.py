@@ -6,10 +6,11 @@ in a notebook, or feed the original radarmeetsvision trainer (``BlearnDataset``)
 
 folder: ``rgb/<key>.png`` and ``depth/<key>.exr`` are the shard members byte for byte (or depth as
 ``.npy``), and so are a job's other members (``normal/<key>.exr``, ``radar/<key>.npy``,
-``photo/<key>.jpg``), ``poses.csv`` holds every number of each sample's JSON and the paths of its two files (strings
-under any CSV reader, where a bare zero-padded key reads as an integer in pandas), ``manifest.json`` the
-source's.
-blearn: also ``poses.txt`` as blearn wrote it: ``i, x, y, z, quat x, quat y, quat z, quat w``, the
+``photo/<key>.jpg``, ``labels/<key>.png``), ``poses.csv`` holds every number of each sample's JSON and the
+paths of its two files (strings under any CSV reader, where a bare zero-padded key reads as an integer in
+pandas), ``manifest.json`` the source's.
+blearn: also ``poses.txt`` as blearn wrote it (and, of a labelled dataset, ``labels/00000_labels.png`` with
+``labels/classes.json``): ``i, x, y, z, quat x, quat y, quat z, quat w``, the
 position and orientation of the Blender camera object (looking down its -z, y up) in the world frame.
 euroc, tum (sequence datasets): one folder per sequence in the EuRoC / ASL layout (cam0, depth0, imu0,
 state_groundtruth_estimate0 under ``mav0``) or the TUM RGB-D one (rgb, depth, rgb.txt, depth.txt,
@@ -38,6 +39,7 @@ from tqdm import tqdm
 from synthgen.camera.model import Distortion, blender_matrix_world
 from synthgen.dataset.codec import decode_depth_exr, decode_npy, decode_png, encode_npy
 from synthgen.dataset.kinds import KINDS
+from synthgen.dataset.members import BY_SUFFIX, classes_of
 from synthgen.dataset.reader import Dataset, iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
 from synthgen.poses.sfm.csvfile import CAMERA_COLUMNS, LENS_COLUMNS, lens_cells
@@ -124,6 +126,11 @@ def _write_blearn(out: Path, key: str, members: dict[str, bytes], meta: dict[str
         if not cv2.imwrite(str(jpg), np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]):
             raise SynthgenError(f"cannot write {jpg}")
     (out / "depth" / f"{i:05d}_d.npy").write_bytes(encode_npy(decode_depth_exr(members["depth.exr"])))
+    for suffix in members:  # a labelled dataset's label images: labels/00000_<channel>.png, as they are
+        channel = BY_SUFFIX.get(suffix)
+        if channel is not None and channel.kind in ("segmentation", "instances"):
+            (out / "labels").mkdir(exist_ok=True)
+            (out / "labels" / f"{i:05d}_{channel.name}.png").write_bytes(members[suffix])
 
 
 def _prepare(out: Path, subdirs: tuple[str, ...]) -> None:
@@ -498,6 +505,9 @@ def _export(ds: Dataset, out: Path, fmt: str, depth_format: str, progress: bool)
         lines = [f"{i}, {', '.join(repr(float(v)) for v in (*p, *q))}" for i, p, q in poses]
         (out / "poses.txt").write_text("\n".join([BLEARN_POSES_HEADER, *lines]) + "\n")
         (out / "depth" / "depth_norm_map.txt").write_text(depth_norm_line(depth_max))
+        if (out / "labels").is_dir():  # the class table beside the label images
+            classes = classes_of(ds.manifest)
+            (out / "labels" / "classes.json").write_text(json.dumps(classes, indent=2, sort_keys=True) + "\n")
     return {"out": str(out), "format": fmt, "num_samples": len(rows), "skipped_without_photo": skipped}
 
 

@@ -41,6 +41,7 @@ from synthgen.config import RenderConfig, checked, intrinsics_of
 from synthgen.dataset.codec import eight_bit
 from synthgen.dataset.kinds import SEQUENCE, STILLS, TWIN, DatasetKind, kind_named
 from synthgen.dataset.kinds import kind_of as kind_of_manifest
+from synthgen.dataset.members import classes_of
 from synthgen.dataset.reader import (
     Dataset,
     Sample,
@@ -160,6 +161,55 @@ def radar_overlay(sample: Sample, rng: np.random.Generator) -> tuple[np.ndarray,
     _, labels, _, centroids = cv2.connectedComponentsWithStats((radar > 0).astype(np.uint8))
     disks = [(float(u), float(v), float(radar[labels == i].max())) for i, (u, v) in enumerate(centroids) if i > 0]
     return rgb, disks
+
+
+LABEL_ALPHA = 0.55  # how much of a labelled pixel's colour is its class's (over the image's grey)
+LEGEND_MAX = 16  # classes named in a figure's legend (the most a row or two holds)
+
+
+def label_overlay(rgb: np.ndarray, codes: np.ndarray | None) -> np.ndarray:
+    """RGB with each labelled pixel's class colour blended into its grey (``synthgen.sensors.labels.class_colour``):
+    the classes read at a glance over any texture, the image's detail still under them. ``codes``: a sample's
+    segmentation (``Sample.segmentation``), or None."""
+    if codes is None:
+        return rgb
+    from synthgen.sensors.labels import class_colour
+
+    held = np.unique(codes)
+    lut = np.zeros((int(held.max()) + 1, 3), dtype=np.float32)
+    for code in held[held > 0]:
+        lut[code] = class_colour(int(code))
+    colour = lut[codes]
+    grey = rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    blend = grey[..., None] * (1 - LABEL_ALPHA) + colour * LABEL_ALPHA
+    return np.where((codes > 0)[..., None], np.rint(blend), rgb).astype(np.uint8)
+
+
+def class_legend(fig: Figure, samples: list[Sample], classes: dict[str, str] | None) -> None:
+    """A legend of the classes the samples' segmentations hold, named by the dataset's class table."""
+    if not classes:
+        return
+    from matplotlib.patches import Patch
+
+    from synthgen.sensors.labels import class_colour
+
+    seg = [s.segmentation for s in samples]
+    held = sorted({int(c) for v in seg if v is not None for c in np.unique(v) if c > 0})
+
+    def rgb(c: int) -> tuple[float, float, float]:
+        r, g, b = class_colour(c)
+        return r / 255, g / 255, b / 255
+
+    handles = [Patch(color=rgb(c), label=f"{c} {classes.get(str(c), '?')}") for c in held[:LEGEND_MAX]]
+    if handles:
+        fig.legend(
+            handles=handles,
+            loc="upper right",
+            bbox_to_anchor=(0.998, 0.999),
+            fontsize=6,
+            ncol=min(8, len(handles)),
+            frameon=False,
+        )
 
 
 def lidar_overlay(sample: Sample) -> np.ndarray:
@@ -294,7 +344,7 @@ def _draw_histograms(axes: list[Any], ov: Overview) -> None:
 
 def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: np.random.Generator) -> None:
     rgb, disks = radar_overlay(sample, rng)
-    ax_rgb.imshow(rgb, interpolation="antialiased")
+    ax_rgb.imshow(label_overlay(rgb, sample.segmentation), interpolation="antialiased")
     for u, v, d in disks:
         ax_rgb.scatter([u], [v], s=60, facecolors="none", edgecolors=np.array(RADAR_RGB) / 255, linewidths=1.0)
         ax_rgb.annotate(
@@ -325,9 +375,13 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
         ax.set_yticks([])
 
 
-def draw(png: str | Path, ov: Overview, samples: list[Sample], seed: int = 0) -> dict[str, tuple[int, int, int, int]]:
-    """Write the figure; returns each panel's pixel box in the PNG (left, top, right, bottom)."""
+def draw(
+    png: str | Path, ov: Overview, samples: list[Sample], seed: int = 0, classes: dict[str, str] | None = None
+) -> dict[str, tuple[int, int, int, int]]:
+    """Write the figure; returns each panel's pixel box in the PNG (left, top, right, bottom). ``classes``: a
+    labelled dataset's class table, for the labels' legend."""
     fig, panels = build(ov, samples, seed)
+    class_legend(fig, samples, classes)
     return _save(fig, png, panels)
 
 
@@ -443,10 +497,15 @@ def alignment_title(metas: list[dict[str, Any]]) -> str:
 
 
 def draw_twin(
-    png: str | Path, title: str, metas: list[dict[str, Any]], samples: list[Sample], terrain: Terrain | None
+    png: str | Path,
+    title: str,
+    metas: list[dict[str, Any]],
+    samples: list[Sample],
+    terrain: Terrain | None,
+    classes: dict[str, str] | None = None,
 ) -> dict[str, tuple[int, int, int, int]]:
     """A twin dataset's figure: the shots on the map, depth coverage and alignment, then one row per
-    shot shown: photo | render | depth | overlay."""
+    shot shown: photo | render (its labels blended in, where it has them) | depth | overlay."""
     width, height = round(WIDTH_IN * DPI), round((TOP_IN + len(samples) * ROW_IN * 1.3) * DPI)
     fig = Figure(figsize=(width / DPI, height / DPI), dpi=DPI)
     FigureCanvasAgg(fig)
@@ -521,7 +580,10 @@ def draw_twin(
             valid = s.depth[s.depth > 0]
             images = {
                 "photo": (s.photo, f"{s.key} photo {s.meta['photo']}" if s.photo is not None else "no photo found"),
-                "render": (s.rgb, "render"),
+                "render": (
+                    label_overlay(s.rgb, s.segmentation),
+                    "render" + (", labels" if s.segmentation is not None else ""),
+                ),
                 "depth": (
                     np.where(s.depth > 0, s.depth, np.nan),
                     f"depth {valid.min():.1f}..{valid.max():.1f} m, {100 * s.meta['valid_fraction']:.0f}% valid"
@@ -542,6 +604,7 @@ def draw_twin(
                 ax.set_title(label, fontsize=7)
                 ax.set_xticks([])
                 ax.set_yticks([])
+    class_legend(fig, samples, classes)
     return _save(fig, png, panels)
 
 
@@ -600,14 +663,15 @@ def preview_stills(png: str | Path, p: Picked) -> dict[str, tuple[int, int, int,
         terrain=p.terrain,
         map_note=p.note,
     )
-    return draw(png, ov, p.samples, p.seed)
+    return draw(png, ov, p.samples, p.seed, classes_of(m))
 
 
 def preview_twin(png: str | Path, p: Picked) -> dict[str, tuple[int, int, int, int]]:
     """A twin dataset's figure (``draw_twin``)."""
     m, ds = p.ds.manifest, p.ds
     title = f"{p.root.name}: {len(p.metas)} shots of {m['poses']['path']} at {ds.width}x{ds.height}{p.note}"
-    return draw_twin(png, title, p.metas, [shown(s) for s in p.samples], p.terrain)
+    classes = classes_of(m)
+    return draw_twin(png, title, p.metas, [shown(s) for s in p.samples], p.terrain, classes)
 
 
 @dataclass(frozen=True)
@@ -836,9 +900,10 @@ def draw_sequence(
     terrain: Terrain | None,
     note: str = "",
     samples: list[Sample] | None = None,
+    classes: dict[str, str] | None = None,
 ) -> dict[str, tuple[int, int, int, int]]:
     """Write the figure; returns each panel's pixel box (``trajectories``, ``altitude``, and per sample
-    shown ``KEY.rgb``, ``KEY.depth``, ``KEY.flow``)."""
+    shown ``KEY.rgb``, ``KEY.depth``, ``KEY.flow``); ``classes``: a labelled dataset's, for the legend."""
     samples = samples or []
     rows = -(-len(samples) // SEQ_SAMPLES_PER_ROW)
     width, height = round(WIDTH_IN * DPI), round((TOP_IN + rows * ROW_IN) * DPI)
@@ -869,7 +934,7 @@ def draw_sequence(
                 ax.set_yticks([])
             meta = s.meta
             alt = meta.get("altitude_m")
-            axes[0].imshow(s.rgb, interpolation="antialiased")
+            axes[0].imshow(label_overlay(s.rgb, s.segmentation), interpolation="antialiased")
             axes[0].set_title(
                 f"{s.key} seq {meta['sequence']} frame {meta['frame']}, t {meta['t']:.2f} s"
                 + (f", alt {alt:.1f} m" if alt is not None else ""),
@@ -889,6 +954,7 @@ def draw_sequence(
                 axes[2].imshow(flow_to_color(s.flow, s.flow_mask, max_flow), interpolation="antialiased")
                 share = 100 * float((s.flow_mask == VALID).mean()) if s.flow_mask is not None else 100.0
                 axes[2].set_title(f"flow (full colour {max_flow:.1f} px), {share:.0f}% valid", fontsize=7)
+    class_legend(fig, samples, classes)
     return _save(fig, png, panels)
 
 
@@ -913,7 +979,8 @@ def preview_sequence(png: str | Path, p: Picked) -> dict[str, tuple[int, int, in
         f"({seq['trajectory']}), {p.ds.width}x{p.ds.height}, seed {m['seed']}"
     )
     samples = sorted(p.samples, key=lambda s: int(s.meta["index"]))
-    return draw_sequence(png, title, tracks, times, alts, _altitude_band(m["config"]), p.terrain, p.note, samples)
+    band, classes = _altitude_band(m["config"]), classes_of(m)
+    return draw_sequence(png, title, tracks, times, alts, band, p.terrain, p.note, samples, classes)
 
 
 def dry_run_sequence(config: RenderConfig, png: str | Path) -> dict[str, Any]:

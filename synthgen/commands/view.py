@@ -144,6 +144,25 @@ def plane_distance(depth: np.ndarray) -> float:
     return float(np.median(seen)) / 4 if seen.size else 1.0
 
 
+def log_classes(rec: Any, rr: Any, manifest: dict[str, Any]) -> None:
+    """A dataset's class table (of its segmentation channel) as Rerun's annotation context: each class's name and
+    colour on its segmentation images."""
+    from synthgen.dataset.members import classes_of
+    from synthgen.sensors.labels import class_colour
+
+    table = [
+        (int(k), str(v), class_colour(int(k)))
+        for k, v in sorted(classes_of(manifest).items(), key=lambda kv: int(kv[0]))
+    ]
+    if table:
+        infos = [rr.AnnotationInfo(id=code, label=name, color=colour) for code, name, colour in table]
+        rec.log(
+            "world",
+            rr.AnnotationContext([rr.AnnotationInfo(id=0, label="unlabelled", color=(0, 0, 0)), *infos]),
+            static=True,
+        )
+
+
 def log_sample(rec: Any, rr: Any, sample: Sample, sequence: bool, args: argparse.Namespace) -> np.ndarray:
     """Log one sample; returns the centroid of its world points (its camera's position where it has none)."""
     from synthgen.sensors.flow import flow_to_color
@@ -171,6 +190,8 @@ def log_sample(rec: Any, rr: Any, sample: Sample, sequence: bool, args: argparse
         rec.log(f"{cam}/image/normal", rr.Image(np.round((sample.normal + 1.0) * 127.5).astype(np.uint8)))
     if sample.flow is not None:
         rec.log(f"{cam}/image/flow", rr.Image(flow_to_color(sample.flow, sample.flow_mask)))
+    for channel, codes in sample.of_kind("segmentation"):  # named by the annotation context (``log_classes``)
+        rec.log(f"{cam}/image/{channel.name}", rr.SegmentationImage(codes))
     if sample.photo is not None:
         from synthgen.dataset.codec import eight_bit
 
@@ -255,6 +276,7 @@ def view(args: argparse.Namespace) -> int:
         rec.spawn()
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     scene_m = log_mesh(rec, rr, ds.manifest, args.mesh)
+    log_classes(rec, rr, ds.manifest)
     sequence = ds.frames_per_sequence is not None
     progress = Progress(len(wanted), desc="view", enabled=not args.quiet)
     index, cameras, start = 0, dict[str, None](), (np.zeros(3), np.zeros(3))  # cameras: an ordered set

@@ -65,6 +65,30 @@ def decode_mask_png(data: bytes) -> np.ndarray:
     return img
 
 
+def encode_label_png(codes: np.ndarray) -> bytes:
+    """HxW uint8 or uint16 codes (classes, instances) -> single-channel PNG bytes of that bit depth (Pillow's
+    encoder at zlib level 1: half OpenCV's time on label images, whose few codes compress well at any level)."""
+    import io
+
+    from PIL import Image
+
+    if codes.dtype not in (np.uint8, np.uint16) or codes.ndim != 2:
+        raise ValueError(f"expected HxW uint8 or uint16, got {codes.dtype} {codes.shape}")
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(codes)).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def decode_label_png(data: bytes) -> np.ndarray:
+    """Single-channel 8- or 16-bit PNG bytes -> HxW uint8 or uint16 codes, as stored."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise SynthgenError("cannot decode image (corrupted data)")
+    if img.dtype not in (np.uint8, np.uint16) or img.ndim != 2:
+        raise SynthgenError(f"expected a single-channel 8- or 16-bit PNG, got {img.dtype} {img.shape}")
+    return img
+
+
 def decode_png(data: bytes) -> np.ndarray:
     """PNG (or JPEG: real photos) bytes -> HxWx3 uint8 RGB, the pixels as stored: an EXIF orientation
     is not applied, as OpenSfM and COLMAP read photos (their cameras' width and height are the stored ones).

@@ -55,6 +55,9 @@ def features(root: str | Path, decode_images: bool = False) -> Any:
     return out
 
 
+SINGLE_CHANNEL = ("codes", "segmentation", "instances")  # Channel kinds held as one channel of codes
+
+
 def _image_bytes(value: Any) -> bytes | None:
     if isinstance(value, dict):  # Image(decode=False): {"bytes", "path"}
         return value.get("bytes")
@@ -77,7 +80,8 @@ def decode_member(suffix: str, value: Any) -> Any:
     if data is not None:
         return BY_SUFFIX[suffix].decode(data)
     image = np.asarray(value)  # a PIL image: datasets decoded it
-    return image if suffix == "flow_mask.png" or image.ndim == 3 else np.stack([image] * 3, axis=-1)
+    single = BY_SUFFIX[suffix].kind in SINGLE_CHANNEL  # codes: a grey PNG's values, not a grey photo
+    return image if single or image.ndim == 3 else np.stack([image] * 3, axis=-1)
 
 
 @functools.lru_cache(maxsize=8)

@@ -23,6 +23,7 @@ import numpy as np
 from synthgen.dataset.codec import (
     decode_depth_exr,
     decode_flow_exr,
+    decode_label_png,
     decode_mask_png,
     decode_normal_exr,
     decode_npy,
@@ -31,6 +32,7 @@ from synthgen.dataset.codec import (
     encode_depth_exr,
     encode_flow_exr,
     encode_json,
+    encode_label_png,
     encode_mask_png,
     encode_normal_exr,
     encode_npy,
@@ -118,6 +120,23 @@ def _imu(value: np.ndarray, height: int, width: int) -> str | None:
     if len(value) > 1 and not (np.diff(value[:, 0]) > 0).all():
         return "holds times that do not increase"
     return None
+
+
+def _codes(value: np.ndarray, height: int, width: int) -> str | None:
+    """A label or instance image: one channel of uint8 or uint16 codes."""
+    return _layout(value, height, width, 1, np.uint16 if value.dtype == np.uint16 else np.uint8)
+
+
+def class_table(manifest: Mapping[str, Any], key: str) -> dict[str, str]:
+    """The class table (code -> name) the manifest's entry ``key`` holds for a segmentation channel's codes."""
+    return dict(manifest.get(key, {}).get("classes", {}))
+
+
+def _in_class_table(value: np.ndarray, manifest: Mapping[str, Any], key: str = "labels") -> str | None:
+    """Every code is 0 (unlabelled) or a class of the manifest's table (under ``key``)."""
+    known = {0, *(int(k) for k in class_table(manifest, key))}
+    unknown = sorted(set(np.unique(value).tolist()) - known)
+    return f"holds classes {unknown[:5]} the manifest's class table lacks" if unknown else None
 
 
 def _meta(value: Any, height: int, width: int) -> str | None:
@@ -211,6 +230,13 @@ class Channel:
     feature: Mapping[str, Any] = field(default_factory=lambda: BINARY)
     # A table (.npy of N rows): its row width and dtype, which a reader of the Hub's nested lists restores.
     table: tuple[int, type[np.generic]] | None = None
+    # A check against the dataset's manifest (labels against its class table): (decoded value, manifest) -> a problem
+    against_manifest: Callable[[Any, Mapping[str, Any]], str | None] | None = None
+    # What the value is, for the readers that show, convert or export it by kind rather than by name: "codes" (a
+    # mask's), "segmentation" (classes of the class table in the manifest's entry ``classes_key``), "instances";
+    # "" for the rest, which the readers know by name.
+    kind: str = ""
+    classes_key: str | None = None
 
     @property
     def image(self) -> bool:
@@ -338,6 +364,7 @@ MEMBERS: tuple[Channel, ...] = (
         flip_horizontal=MIRROR,
         resize=NEAREST,
         feature=IMAGE,
+        kind="codes",
     ),
     Channel(
         "imu",
@@ -351,6 +378,39 @@ MEMBERS: tuple[Channel, ...] = (
         asked_by="--trajectory ... --imu HZ",
         feature={"list": {"list": "float64"}},
         table=(7, np.float64),
+    ),
+    Channel(
+        "labels",
+        "labels.png",
+        decode_label_png,
+        _codes,
+        False,
+        "semantic labels, one channel of uint8 class codes (uint16 where a class exceeds 255), 0 = unlabelled; the "
+        "manifest's labels.classes names them (ASPRS LAS codes)",
+        encode=encode_label_png,
+        source="render:AOV of each pixel's polygon (the depth's first hit) -> the face's class from --labels sources",
+        asked_by="--labels FILE",
+        flip_horizontal=MIRROR,
+        resize=NEAREST,
+        feature=IMAGE,
+        against_manifest=_in_class_table,
+        kind="segmentation",
+        classes_key="labels",
+    ),
+    Channel(
+        "instances",
+        "instances.png",
+        decode_label_png,
+        _codes,
+        False,
+        "instance ids, one channel of uint16 (0 = none): a footprint's number in its file",
+        encode=encode_label_png,
+        source="render:AOV of each pixel's polygon -> the face's instance from --labels footprints",
+        asked_by="--labels FOOTPRINTS",
+        flip_horizontal=MIRROR,
+        resize=NEAREST,
+        feature=IMAGE,
+        kind="instances",
     ),
     Channel(
         "photo",
@@ -403,6 +463,13 @@ SUFFIXES: list[str] = []
 REQUIRED = tuple(m.suffix for m in MEMBERS if m.required)
 DECODERS: dict[str, Callable[[bytes], Any]] = {}
 CHANNELS: dict[str, Channel] = {}  # by name: the first row of a name (photo has two files, one per format)
+
+
+def classes_of(manifest: Mapping[str, Any]) -> dict[str, str]:
+    """The class table (code -> name) of a dataset's segmentation channel (its row's ``classes_key``), empty
+    without one."""
+    keys = [c.classes_key for c in rows() if c.kind == "segmentation" and c.classes_key]
+    return class_table(manifest, keys[0]) if keys else {}
 
 
 def rows() -> tuple[Channel, ...]:

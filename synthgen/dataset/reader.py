@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from synthgen.dataset.kinds import DatasetKind, kind_of
-from synthgen.dataset.members import BY_SUFFIX, REQUIRED, SUFFIXES
+from synthgen.dataset.members import BY_SUFFIX, REQUIRED, SUFFIXES, Channel, rows
 from synthgen.errors import SynthgenError
 
 FORMAT = "synthgen-dataset"
@@ -41,12 +41,24 @@ class Sample:
     flow: np.ndarray | None = None  # HxWx2 float32 (du, dv) px to the next frame of a sequence; its last has none
     flow_mask: np.ndarray | None = None  # HxW uint8: 0 valid, 1 leaves the next image, 2 occluded, 3 no surface
     imu: np.ndarray | None = None  # M x 7 float64: t ax ay az wx wy wz since the previous frame, IMU frame
+    labels: np.ndarray | None = None  # HxW uint8 (uint16 where a class exceeds 255): class codes, 0 unlabelled
+    instances: np.ndarray | None = None  # HxW uint16: instance ids, 0 none
     # The members of channels added by sensors declared outside the package (``members.register``), by name.
     extra: dict[str, Any] = field(default_factory=dict)
 
     def channel(self, name: str) -> Any:
         """The decoded member of channel ``name`` (a field, or an added channel's; None where the sample has none)."""
         return getattr(self, name) if name in FIELDS else self.extra.get(name)
+
+    @property
+    def segmentation(self) -> np.ndarray | None:
+        """Its semantic label image, whatever channel holds it (the first of kind "segmentation"), or None."""
+        return next((v for c, v in self.of_kind("segmentation")), None)
+
+    def of_kind(self, kind: str) -> list[tuple[Channel, Any]]:
+        """(channel, value) of each member it holds whose channel is of ``kind`` (``members.Channel.kind``)."""
+        found = [(c, self.channel(c.name)) for c in rows() if c.kind == kind]
+        return [(c, v) for c, v in found if v is not None]
 
     @property
     def K(self) -> np.ndarray:

@@ -88,6 +88,8 @@ def verify(root: str | Path) -> tuple[list[str], int]:
                 for suffix in members:
                     member = BY_SUFFIX[suffix]
                     problem = member.check(s.channel(member.name), H, W)
+                    if problem is None and member.against_manifest is not None:
+                        problem = member.against_manifest(s.channel(member.name), manifest)
                     if problem:
                         problems.append(f"{where}: {suffix} {problem}")
                 lacking = [suffix for suffix in promised if suffix not in members]

@@ -86,7 +86,7 @@ def job_record(config: RenderConfig, mesh: Mesh) -> dict[str, Any]:
     return {
         **flight,
         **channel_notes(config.output.outputs),  # what the manifest says of each channel asked for (members.MEMBERS)
-        **config.rig().record(),  # the camera's effects and each sensor: model, mount
+        **config.rig().on_mesh(mesh, config).record(),  # the camera's effects and each sensor: model, mount
         "num_samples": config.n,
         "seed": config.seed,
         "config": config.dataset_settings(),

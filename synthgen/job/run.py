@@ -66,6 +66,9 @@ def render(
     config = checked(configured(config, mesh))
     if config.search.max_blur is not None:
         texel_footprints(config, mesh)  # a mesh without a texture: one line, before anything is written
+    # The sensors that prepare on the mesh (a table per face, cached for every worker): an input that does not
+    # fit the mesh is one line, before anything is written.
+    config.rig().on_mesh(mesh, config)
     out = Path(config.out)
     state = open_output(out)
     in_process = backend == "local" and workers == 1

@@ -26,7 +26,8 @@ IN_FLIGHT = 2  # frames queued in Blender at once: the host prepares one while B
 Reporter = Callable[[int, int], None]  # (newly accepted, newly rejected) frames
 
 
-def scene_spec(config: RenderConfig, mesh: Mesh) -> SceneSpec:
+def scene_spec(config: RenderConfig, mesh: Mesh, faces: bool = False) -> SceneSpec:
+    """What the Blender worker builds; ``faces``: each pixel's polygon too (``Rig.needs_faces``)."""
     blender_mesh, blender_matrix = mesh.blender_source
     return SceneSpec(
         str(blender_mesh),
@@ -38,6 +39,7 @@ def scene_spec(config: RenderConfig, mesh: Mesh) -> SceneSpec:
         config.seed,
         normals="normal" in config.output.outputs,
         custom_camera=RollingShutter.of(effects_of(config), config.seed) is not None,
+        faces=faces,
     )
 
 
@@ -56,8 +58,9 @@ def render_shards(
     """
     out = Path(config.out)
     mesh = mesh or load_mesh(config.mesh, config.up_axis)
-    spec = scene_spec(config, mesh)
-    source = pose_source(config, mesh, config.rig())  # the job's sensors, built once for its sources
+    rig = config.rig().on_mesh(mesh, config)  # the job's sensors, built once for its sources
+    spec = scene_spec(config, mesh, rig.needs_faces)
+    source = pose_source(config, mesh, rig)
     del mesh  # the pose checks keep what they need
     try:
         writer = DatasetWriter(out, config.n, config.output.shard_size)
@@ -114,6 +117,7 @@ def render_shards(
             BlenderSession(spec, writer.state_dir / "logs" / log_name, blender) as session,
         ):
             warn_all(session.info.get("warnings", []))
+            rig.check_session(session.info)
             session.submit(first, source.row_poses(first))
             while session.pending:
                 while session.pending < IN_FLIGHT and submit_next(session) is not None:

@@ -7,8 +7,10 @@ Z-up) as two .npy files, cached by the file's sha256. Host and render then see t
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,3 +36,54 @@ def blender_triangles(path: Path, sha256: str) -> tuple[np.ndarray, np.ndarray]:
             os.replace(answer["vertices"], vfile)
             os.replace(answer["faces"], ffile)
     return np.load(vfile).astype(np.float64), np.load(ffile).astype(np.int64)
+
+
+POLYGONS_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Polygons:
+    """What Blender makes of a mesh file, polygon by polygon, in the order the render's face AOV numbers them
+    (``synthgen.render.session.FACE_AOV``: polygon p's id is p + 1)."""
+
+    triangles: np.ndarray  # (T, 3, 3) float64: each of Blender's triangles in the local frame
+    polygon: np.ndarray  # (T,) int64: the polygon each triangle is of
+    material: np.ndarray  # (P,) int64: each polygon's material, an index into ``materials``; -1: none
+    materials: tuple[str, ...]  # the materials' names, as imported
+
+    @property
+    def count(self) -> int:
+        return len(self.material)
+
+
+def blender_polygons(path: Path, sha256: str, local_from_file: np.ndarray) -> Polygons:
+    """Blender's polygons of the file it imports for rendering (``Mesh.blender_source``), cached by the file's
+    sha256 and the import's matrix."""
+    d = cache_dir("blender-polygons", sha256, np.asarray(local_from_file).round(12).tolist(), POLYGONS_VERSION)
+    names = ("vertices", "faces", "polygon", "material")
+    listing = d / "materials.json"
+    if not (listing.exists() and all((d / f"{n}.npy").exists() for n in names)):
+        with tempfile.TemporaryDirectory(dir=d) as tmp:
+            request = {
+                "op": "export_polygons",
+                "mesh": str(path.resolve()),
+                "local_from_file": np.asarray(local_from_file).tolist(),
+                "out": tmp,
+            }
+            try:
+                with WorkerProcess(d / "blender.log") as worker:
+                    answer = worker.call(request)
+            except SynthgenError as exc:
+                raise SynthgenError(f"Blender cannot read {path}: {exc}") from None
+            for n in names:
+                os.replace(answer[n], d / f"{n}.npy")
+            Path(tmp, "materials.json").write_text(json.dumps(answer["materials"]))
+            os.replace(Path(tmp, "materials.json"), listing)
+    vertices = np.load(d / "vertices.npy").astype(np.float64)
+    faces = np.load(d / "faces.npy").astype(np.int64)
+    return Polygons(
+        vertices[faces],
+        np.load(d / "polygon.npy").astype(np.int64).ravel(),
+        np.load(d / "material.npy").astype(np.int64).ravel(),
+        tuple(json.loads(listing.read_text())),
+    )

@@ -18,6 +18,8 @@ from synthgen.errors import SynthgenError
 
 RAY_CACHE = 4  # cameras whose pixel rays a session keeps (more than the frames in flight)
 NORMAL_AOV = "synthgen_true_normal"  # the colour AOV the worker writes geometric normals to (world space)
+FACE_AOV = "synthgen_face"  # the value AOV the worker writes each polygon's id to (1-based; 0: no surface)
+MAX_FACE_ID = 1 << 24  # ids are exact in float32 below this
 # The scene template (blend_scenes/ at the top of a checkout); without it the worker builds the same scene.
 TEMPLATE = Path(__file__).resolve().parents[2] / "blend_scenes" / "synthgen_template.blend"
 
@@ -53,6 +55,7 @@ class SceneSpec:
     device: str
     seed: int
     normals: bool = False  # write geometric normals to an AOV too (off: default renders cost nothing extra)
+    faces: bool = False  # write each pixel's polygon id to an AOV too (a sensor's table per face is read by it)
     custom_camera: bool = False  # frames may come with camera shaders of their own (a rolling shutter)
     template: Path | None = TEMPLATE if TEMPLATE.is_file() else None
 
@@ -67,6 +70,7 @@ class SceneSpec:
             "device": self.device,
             "seed": self.seed,
             "normal_aov": NORMAL_AOV if self.normals else None,
+            **({"face_aov": FACE_AOV} if self.faces else {}),
             "width": self.intrinsics.width,
             "height": self.intrinsics.height,
             **lens_request(self.intrinsics),
@@ -93,6 +97,9 @@ class Frame:
     rgb: np.ndarray  # HxWx3 uint8 sRGB
     depth: np.ndarray  # HxW float32 planar depth, metres (1e10 where nothing was hit)
     normal: np.ndarray | None = None  # HxWx3 float32 unit normals, OpenCV camera frame; None unless asked
+    # HxW int64: the Blender polygon (1-based, ``export_polygons``' order) each pixel's first hit is on (the
+    # depth's); 0: no surface; None unless asked
+    face: np.ndarray | None = None
 
 
 def planar_depth(distance: np.ndarray, ray_z: np.ndarray) -> np.ndarray:
@@ -142,9 +149,11 @@ def camera_normals(
     return (n * scale[..., None]).astype(np.float32)
 
 
-def decode_frame(path: str | Path, normals: bool = False) -> Frame:
+def decode_frame(path: str | Path, normals: bool = False, faces: str | Path | bool = False) -> Frame:
     """Read the worker's multilayer EXR as Blender wrote it: the Combined pass as 8-bit sRGB, the Z
-    pass, and with ``normals`` the normal AOV (world space); the session puts them in the camera's terms."""
+    pass, with ``normals`` the normal AOV (world space; the session puts them in the camera's terms) and with
+    ``faces`` the polygon ids of the face AOV (1-based, 0: no surface; exact integers in float32): of this file
+    (True), or of the one-sample render of the same frame at that path (a render of several samples a pixel)."""
     channels = read_exr_channels(str(path))
 
     def find(suffix: str) -> np.ndarray:
@@ -156,7 +165,13 @@ def decode_frame(path: str | Path, normals: bool = False) -> Frame:
     rgb = np.stack([find("Combined.R"), find("Combined.G"), find("Combined.B")], axis=-1)
     depth = find("Depth.Z") if any(n.endswith("Depth.Z") for n in channels) else find(".Z")
     normal = np.stack([find(f"{NORMAL_AOV}.{c}") for c in "RGB"], axis=-1) if normals else None
-    return Frame(rgb=linear_to_srgb8(rgb), depth=np.ascontiguousarray(depth, dtype=np.float32), normal=normal)
+    face = None
+    if faces is True:
+        face = find(f"{FACE_AOV}.X").astype(np.int64)
+    elif faces:
+        face = decode_frame(faces, faces=True).face
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    return Frame(rgb=linear_to_srgb8(rgb), depth=depth, normal=normal, face=face)
 
 
 class BlenderSession(WorkerProcess):
@@ -202,6 +217,7 @@ class BlenderSession(WorkerProcess):
             "y_stretch": None if stretch is None else {"camera": pose.T_local_from_cam.tolist(), "factor": stretch},
             "sun": pose.sun_direction.tolist(),
             "path": str(path),
+            **({"faces_path": str(self._faces_path(path))} if self._faces_path(path) else {}),
         }
         if row_poses is not None:
             request["lens"] = lens_request(intr, row_poses)
@@ -212,6 +228,11 @@ class BlenderSession(WorkerProcess):
         self.send(request)
         self._pending.append((pose, path, intr, row_poses))
 
+    def _faces_path(self, path: Path) -> Path | None:
+        """Where the worker renders a frame's face AOV again at one sample (a render of several samples a pixel
+        averages it over the polygons its samples see; the depth is the first sample's)."""
+        return path.with_suffix(".faces.exr") if self.spec.faces and self.spec.samples > 1 else None
+
     @property
     def pending(self) -> int:
         return len(self._pending)
@@ -220,10 +241,13 @@ class BlenderSession(WorkerProcess):
         """The oldest submitted frame, decoded; its scratch file is removed."""
         pose, path, intr, rows = self._pending.pop(0)
         self.answer()
+        faces = self._faces_path(path)
         try:
-            frame = decode_frame(path, self.spec.normals)
+            frame = decode_frame(path, self.spec.normals, faces or self.spec.faces)
         finally:
             path.unlink(missing_ok=True)
+            if faces is not None:
+                faces.unlink(missing_ok=True)
         R_world_from_cam = (
             pose.T_local_from_cam[:3, :3] if rows is None else pose.T_local_from_cam[:3, :3] @ rows[:, :3, :3]
         )
@@ -242,7 +266,7 @@ class BlenderSession(WorkerProcess):
             depth = planar_depth_in_rows(frame.depth, self.rays(intr), rows)
         else:
             depth = frame.depth if intr.is_pinhole else planar_depth(frame.depth, self.rays(intr)[..., 2])
-        return pose, Frame(frame.rgb, depth, normal)
+        return pose, Frame(frame.rgb, depth, normal, frame.face)
 
     def close(self) -> None:
         super().close()

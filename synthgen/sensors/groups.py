@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 from synthgen.errors import SynthgenError
 from synthgen.sensors.context import JobFacts
 from synthgen.sensors.imu import ImuConfig
+from synthgen.sensors.labels import LabelsConfig
 from synthgen.sensors.lidar import LidarConfig
 from synthgen.sensors.radar import RadarConfig
 from synthgen.settings import Group, group
@@ -45,7 +46,8 @@ class SensorsConfig(Group):
 
     radar: RadarConfig = group(RadarConfig)
     lidar: LidarConfig = group(LidarConfig)
-    imu: ImuConfig = group(ImuConfig)  # sampled by the sequence source along its trajectory, not yet by the rig
+    imu: ImuConfig = group(ImuConfig)  # sampled along a sequence's trajectory
+    labels: LabelsConfig = group(LabelsConfig)  # classes per face, looked up through each pixel's face
     # By import path (MODULE:CLASS, synthgen.sensors.plugins); left out of the record while none is given.
     plugins: tuple[str, ...] = ()
 

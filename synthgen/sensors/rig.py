@@ -124,6 +124,23 @@ class Rig:
         return next((s for s in self.sensors if s.key == key), None)
 
     @property
+    def needs_faces(self) -> bool:
+        """Whether a sensor reads each pixel's polygon (the render's face AOV, ``Frame.face``)."""
+        return any(getattr(s, "needs_faces", False) for s in self.sensors)
+
+    def on_mesh(self, mesh: Any, config: Any) -> Rig:
+        """The rig with each sensor that prepares itself on the job's mesh (``on_mesh(mesh, config)``: a table
+        per face) prepared; what a job renders with, and what its manifest records."""
+        prepared = tuple(s.on_mesh(mesh, config) if hasattr(s, "on_mesh") else s for s in self.sensors)
+        return Rig(self.camera, prepared, self.pairs)
+
+    def check_session(self, info: dict[str, Any]) -> None:
+        """Each sensor that depends on what the render's Blender imported checks its setup's answer (``info``)."""
+        for s in self.sensors:
+            if hasattr(s, "check_session"):
+                s.check_session(info)
+
+    @property
     def scans_mesh(self) -> bool:
         """Whether a sensor casts rays into the host's mesh (its shots need the caster)."""
         return any(getattr(s, "casts_rays", False) for s in self.sensors)
