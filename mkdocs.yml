@@ -26,6 +26,7 @@ nav:
       - Training: training.md
       - Radar: radar.md
       - LiDAR: lidar.md
+      - Labels: labels.md
       - Scale-out: scale-out.md
       - Python API: python-api.md
       - Performance: performance.md
