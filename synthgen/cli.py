@@ -308,7 +308,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """Settings in rising precedence: defaults, --config, --camera (at the resolution asked), flags."""
+    """Settings in rising precedence: defaults, --config, --camera or --rig's cam0 (at the resolution asked), flags."""
     from synthgen.camera.calibration import load_camera
     from synthgen.config import FLAT, TUPLE_SETTINGS, load_yaml, parse_outputs
 
@@ -331,9 +331,16 @@ def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
             "of view (give --fx/--fy/--cx/--cy too, or --camera FILE, which scales)",
             file=sys.stderr,
         )
+    size = {**settings, **flags}
     if args.camera:
-        size = {**settings, **flags}
         settings.update(load_camera(args.camera).resized(size.get("width"), size.get("height")).settings())
+    if size.get("rig"):  # a rig's cam0 is the job's camera
+        if args.camera:
+            raise SynthgenError(f"--rig {size['rig']} holds the job's camera (its cam0): leave --camera out")
+        from synthgen.camera.rig import load_rig
+
+        cam0 = load_rig(size["rig"])[0].calibration
+        settings.update(cam0.resized(size.get("width"), size.get("height")).settings())
     settings.update(flags)
     return settings
 

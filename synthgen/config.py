@@ -293,7 +293,12 @@ class RenderConfig(Group):
             )
 
     def _facts(self, effects: CameraEffects | None) -> JobFacts:
-        return JobFacts(effects=effects, sequence=self.sequence.trajectory is not None)
+        return JobFacts(
+            effects=effects,
+            sequence=self.sequence.trajectory is not None,
+            camera=intrinsics_of(self),
+            twin=bool(self.twin.poses),
+        )
 
     def _validate_blur(self) -> None:
         max_blur = self.search.max_blur
@@ -467,7 +472,7 @@ class RenderConfig(Group):
             from synthgen.sensors.flow import SimulatedFlow
 
             pairs.append(SimulatedFlow())
-        return Rig(camera, self.sensors.sensors(self), tuple(pairs))
+        return Rig(camera, self.sensors.sensors(self, self._facts(effects)), tuple(pairs))
 
     def to_dict(self) -> dict[str, Any]:
         """The settings by their flat names, as JSON holds them (lists for tuples)."""

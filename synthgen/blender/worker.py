@@ -7,9 +7,11 @@ library. It receives plain numbers (no synthgen objects) as JSON lines on one pi
 on another; Blender's own output stays on stdout/stderr, which the host sends to a log file.
 
 Requests: {"op": "setup", ...scene..., "camera_shader": OSL source or null, "normal_aov": AOV name or null,
-optional "custom_camera": true (frames bring camera shaders of their own: a rolling shutter)},
+optional "custom_camera": true (frames bring camera shaders of their own: a rolling shutter), optional
+"cameras": a rig's other cameras, each {"name", "width", "height", and a lens as the setup's}},
 then {"op": "render", "matrix_world", "y_stretch", "sun", "path", optional "lens" (a camera of its own: the
-setup's lens_mm, sensor_width_mm, shift_x, shift_y, camera_shader)}, then {"op": "quit"}; or
+setup's lens_mm, sensor_width_mm, shift_x, shift_y, camera_shader), optional "camera" (a rig camera's name:
+rendered through it, at its resolution)}, then {"op": "quit"}; or
 {"op": "export_triangles", "mesh", "out"} (the host's triangles of a file only Blender reads), or
 {"op": "export_polygons", "mesh", "local_from_file", "out"} (each polygon's triangles and material, in the
 order the setup's optional "face_aov" numbers them: the polygon's id, 1-based, written to that value AOV).
@@ -597,6 +599,9 @@ class Session:
         self.warp = None
         self.stretch = None  # the y stretch the rig holds now (none: identity)
         self.lens_folders = []  # one per lens rendered: a new file is what makes Cycles compile it again
+        self.rig = {}  # a rig's other cameras by name: (camera object, width, height), their lenses set once
+        self.rig_folders = []  # their shaders' folders, kept for the session
+        self.size = None  # the job camera's resolution
 
     def setup(self, req):
         scene, from_template = _start_scene(req.get("template"))
@@ -611,9 +616,18 @@ class Session:
         self.camera = scene.camera
         self._lens(req)
         self.scene = scene
+        self.size = (req["width"], req["height"])
+        for cam in req.get("cameras", ()):  # a rig: a camera object each, switched to per render
+            data = self.camera.data.copy()
+            obj = bpy.data.objects.new(cam["name"], data)
+            scene.collection.objects.link(obj)
+            folder = _set_lens(data, cam)
+            if folder:
+                self.rig_folders.append(folder)
+            self.rig[cam["name"]] = (obj, cam["width"], cam["height"])
         self.warp = _warp_rig(scene, objects)
         used = _setup_device(scene, req["device"])
-        custom = self.lens_folders or req.get("custom_camera")  # a rolling shutter's frames get one each
+        custom = self.lens_folders or self.rig_folders or req.get("custom_camera")  # a rolling shutter's: one each
         if custom and used not in ("CPU", "OPTIX"):  # Cycles runs OSL cameras on these only
             if req["device"] != "auto":
                 raise RuntimeError(
@@ -640,7 +654,11 @@ class Session:
     def render(self, req):
         if req.get("lens"):  # a shot of another camera (a flight's shots may each have their own)
             self._lens(req["lens"])
-        self.camera.matrix_world = mathutils.Matrix(req["matrix_world"])
+        camera, width, height = self.rig[req["camera"]] if req.get("camera") else (self.camera, *self.size)
+        if self.scene.camera != camera:  # a rig renders each frame through its cameras in turn
+            self.scene.camera = camera
+            self.scene.render.resolution_x, self.scene.render.resolution_y = width, height
+        camera.matrix_world = mathutils.Matrix(req["matrix_world"])
         stretch = req.get("y_stretch")
         if stretch != self.stretch:  # touching the rig, even with the same matrix, re-syncs all geometry
             _set_warp(self.warp, stretch)
@@ -665,7 +683,7 @@ class Session:
         return {"path": req["path"]}
 
     def close(self):
-        for folder in self.lens_folders:
+        for folder in self.lens_folders + self.rig_folders:
             shutil.rmtree(folder, ignore_errors=True)
 
 

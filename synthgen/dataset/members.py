@@ -11,6 +11,7 @@ Members are packed in this order; the JSON comes last, so a staged sample counts
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from collections.abc import Callable, Iterable, Mapping
@@ -237,6 +238,9 @@ class Channel:
     # "" for the rest, which the readers know by name.
     kind: str = ""
     classes_key: str | None = None
+    # A rig camera's row (``camN.rgb.png``): the camera it is of (its size is the JSON's ``cameras`` entry's);
+    # None: the sample's own camera (cam0).
+    camera: str | None = None
 
     @property
     def image(self) -> bool:
@@ -452,6 +456,30 @@ MEMBERS: tuple[Channel, ...] = (
         feature={"dtype": "json"},
     ),
 )
+# A rig's other cameras (``--rig``): cam1 .. cam15, each with the camera's own rgb, depth and normal, as
+# ``camN.<suffix>`` (cam0 is the sample's camera, whose members keep their names).
+RIG_CAMERAS = 16  # cam0 and up to 15 more (TartanAir v2 renders 12 cameras)
+RIG_CHANNELS = ("rgb", "depth", "normal")
+
+
+def _rig_row(n: int, base: Channel) -> Channel:
+    return dataclasses.replace(
+        base,
+        name=f"cam{n}.{base.name}",
+        suffix=f"cam{n}.{base.suffix}",
+        required=False,
+        about=f"the rig's camera cam{n}: {base.about}",
+        asked_by="--rig FILE" + (" --outputs rgb,depth,normal" if base.name == "normal" else ""),
+        output=None,
+        note=None,
+        note_key=None,
+        camera=f"cam{n}",
+    )
+
+
+RIG_ROWS: tuple[Channel, ...] = tuple(
+    _rig_row(n, m) for n in range(1, RIG_CAMERAS) for m in MEMBERS if m.name in RIG_CHANNELS
+)
 # The channels of sensors declared outside the package (``register``), in the order they were added, and
 # the key of the sensor that writes each (its record's key in the manifest), by suffix.
 ADDED: list[Channel] = []
@@ -474,7 +502,7 @@ def classes_of(manifest: Mapping[str, Any]) -> dict[str, str]:
 
 def rows() -> tuple[Channel, ...]:
     """Every channel a sample may hold, in packing order: the table's, then the added ones, the JSON last."""
-    return (*MEMBERS[:-1], *ADDED, MEMBERS[-1])
+    return (*MEMBERS[:-1], *RIG_ROWS, *ADDED, MEMBERS[-1])
 
 
 def _index() -> None:

@@ -61,6 +61,22 @@ class Sample:
         return [(c, v) for c, v in found if v is not None]
 
     @property
+    def cameras(self) -> dict[str, CameraView]:
+        """Each camera's images, cam0 (the sample's own) first, then a rig's others (``--rig``: their
+        ``camN.*`` members and the JSON's ``cameras`` entries), by name."""
+        views = {"cam0": CameraView("cam0", self.rgb, self.depth, self.normal, self.meta)}
+        for entry in self.meta.get("cameras", ()):
+            name = entry["name"]
+            views[name] = CameraView(
+                name,
+                self.extra[f"{name}.rgb"],
+                self.extra[f"{name}.depth"],
+                self.extra.get(f"{name}.normal"),
+                entry,
+            )
+        return views
+
+    @property
     def K(self) -> np.ndarray:
         return np.asarray(self.meta["K"], dtype=np.float64)
 
@@ -70,6 +86,26 @@ class Sample:
 
 
 FIELDS = frozenset(f.name for f in fields(Sample)) - {"key", "extra"}
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """One camera's part of a sample: its images and what the JSON says of it (size, ``K``, ``distortion``,
+    ``T_world_from_cam``; a rig camera's also ``T_cam0_from_cam``)."""
+
+    name: str
+    rgb: np.ndarray
+    depth: np.ndarray
+    normal: np.ndarray | None
+    meta: dict[str, Any]
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.asarray(self.meta["K"], dtype=np.float64)
+
+    @property
+    def T_world_from_cam(self) -> np.ndarray:
+        return np.asarray(self.meta["T_world_from_cam"], dtype=np.float64)
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:

@@ -50,6 +50,13 @@ def verify(root: str | Path) -> tuple[list[str], int]:
         and not m.required
         and kind.dataset is None
     ]  # a kind with checks of its own checks what its samples hold
+    # A rig's other cameras (``--rig``): each camera's rgb and depth, and its normals where the job asks for them.
+    rig = [c["name"] for c in manifest.get("cameras", ()) if isinstance(c, dict) and "name" in c]
+    promised += [
+        m.suffix
+        for m in rows()
+        if m.camera in rig and (m.suffix.endswith(("rgb.png", "depth.exr")) or "normal" in config.get("outputs", ()))
+    ]
     found: dict[int, tuple[dict[str, Any], set[str]]] = {}
     normals = "normal.exr" in promised
     problems: list[str] = []
@@ -85,9 +92,25 @@ def verify(root: str | Path) -> tuple[list[str], int]:
                 index = s.meta["index"]
                 if index != int(key):
                     problems.append(f"{where}: JSON index {index} differs from its key")
+                cameras = {c.get("name"): c for c in s.meta.get("cameras", ()) if isinstance(c, dict)}
+                stated = [{k: v for k, v in c.items() if k != "T_world_from_cam"} for c in cameras.values()]
+                if rig and stated != manifest["cameras"]:
+                    problems.append(f"{where}: the JSON's cameras differ from the manifest's rig")
                 for suffix in members:
                     member = BY_SUFFIX[suffix]
-                    problem = member.check(s.channel(member.name), H, W)
+                    if member.camera is not None and member.camera not in cameras:
+                        problems.append(f"{where}: {suffix} is of {member.camera}, which the JSON's cameras lack")
+                        continue
+                    h, w = (
+                        (H, W)
+                        if member.camera is None
+                        else (cameras[member.camera]["height"], cameras[member.camera]["width"])
+                    )
+                    problem = member.check(s.channel(member.name), h, w)
+                    if problem is None and member.camera is not None and member.name.endswith(".normal"):
+                        rays = _camera_rays(cameras[member.camera])
+                        if (np.einsum("...i,...i", s.channel(member.name), rays) > 0).any():
+                            problem = "holds normals facing away from the camera"
                     if problem is None and member.against_manifest is not None:
                         problem = member.against_manifest(s.channel(member.name), manifest)
                     if problem:

@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
+from synthgen.camera.rig import RigCamera
 from synthgen.camera.rolling import RollingShutter
 from synthgen.config import RenderConfig, effects_of, intrinsics_of
 from synthgen.dataset.writer import DatasetWriter
@@ -26,8 +27,9 @@ IN_FLIGHT = 2  # frames queued in Blender at once: the host prepares one while B
 Reporter = Callable[[int, int], None]  # (newly accepted, newly rejected) frames
 
 
-def scene_spec(config: RenderConfig, mesh: Mesh, faces: bool = False) -> SceneSpec:
-    """What the Blender worker builds; ``faces``: each pixel's polygon too (``Rig.needs_faces``)."""
+def scene_spec(config: RenderConfig, mesh: Mesh, faces: bool = False, cameras: tuple[RigCamera, ...] = ()) -> SceneSpec:
+    """What the Blender worker builds; ``faces``: each pixel's polygon too (``Rig.needs_faces``); ``cameras``: a
+    rig's other cameras, rendered beside the job's (``Rig.cameras``)."""
     blender_mesh, blender_matrix = mesh.blender_source
     return SceneSpec(
         str(blender_mesh),
@@ -40,6 +42,7 @@ def scene_spec(config: RenderConfig, mesh: Mesh, faces: bool = False) -> SceneSp
         normals="normal" in config.output.outputs,
         custom_camera=RollingShutter.of(effects_of(config), config.seed) is not None,
         faces=faces,
+        cameras=cameras,
     )
 
 
@@ -59,7 +62,7 @@ def render_shards(
     out = Path(config.out)
     mesh = mesh or load_mesh(config.mesh, config.up_axis)
     rig = config.rig().on_mesh(mesh, config)  # the job's sensors, built once for its sources
-    spec = scene_spec(config, mesh, rig.needs_faces)
+    spec = scene_spec(config, mesh, rig.needs_faces, rig.cameras)
     source = pose_source(config, mesh, rig)
     del mesh  # the pose checks keep what they need
     try:

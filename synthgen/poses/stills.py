@@ -19,7 +19,7 @@ import numpy as np
 from synthgen.camera.model import Intrinsics
 from synthgen.camera.pose import Pose, camera_rotation
 from synthgen.camera.rolling import RollingShutter
-from synthgen.camera.visibility import depth_is_valid, sees_only_mesh
+from synthgen.camera.visibility import camera_sees_only_mesh, depth_is_valid, sees_only_mesh
 from synthgen.config import RenderConfig, effects_of, intrinsics_of
 from synthgen.dataset.kinds import STILLS, DatasetKind
 from synthgen.errors import SynthgenError
@@ -111,8 +111,9 @@ class PoseSearch:
         return None if self.rolling is None else self.rolling.still(pose.index, pose.T_local_from_cam, self.intr.height)
 
     def redo(self, pose: Pose, frame: Frame) -> Pose | None:
-        """None when the render is kept; the next candidate when the pre-check missed a hole."""
-        if depth_is_valid(frame.depth):
+        """None when the render is kept; the next candidate when the pre-check missed a hole (in any camera of
+        a rig)."""
+        if depth_is_valid(frame.depth) and all(depth_is_valid(view.depth) for view in frame.views):
             return None
         rej = self._rejections[pose.index]
         rej.render += 1
@@ -126,13 +127,22 @@ class PoseSearch:
         rej, intr, offset, rig, caster = self._rejections.pop(pose.index), self.intr, self.offset, self.rig, self.caster
         return lambda frame: {pose.index: encode_sample(pose, frame, intr, rej, offset, rig, caster)}
 
+    def _sees_only_mesh(self, pose: Pose) -> bool:
+        """The pre-check of the sky rule: the job's camera, then each of a rig's other cameras from its mount."""
+        if not sees_only_mesh(self.caster, pose, self.intr):
+            return False
+        return all(
+            camera_sees_only_mesh(self.caster, pose.T_local_from_cam @ c.T_cam0_from_cam, c.calibration)
+            for c in self.rig.cameras
+        )
+
     def find(self, index: int, start: int, rej: Rejections) -> Pose:
         for attempt in range(start, self.config.search.max_attempts):
             self.tried += 1
             pose = draw_candidate(self.config, self.xy_bounds, self.caster.surface_height, index, attempt)
             if pose is None:
                 rej.no_surface += 1
-            elif self.config.search.precheck and not sees_only_mesh(self.caster, pose, self.intr):
+            elif self.config.search.precheck and not self._sees_only_mesh(pose):
                 rej.precheck += 1
             elif self.gsd is not None:
                 gsd = self.gsd.of_view(pose.T_local_from_cam, self.intr)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ import numpy as np
 
 from synthgen.blender.process import WorkerProcess
 from synthgen.camera.model import Intrinsics, blender_camera, blender_matrix_world, camera_shader, y_stretch
+from synthgen.camera.rig import RigCamera
 from synthgen.camera.visibility import BACKGROUND_DEPTH
 from synthgen.dataset.codec import linear_to_srgb8, read_exr_channels
 from synthgen.errors import SynthgenError
@@ -58,6 +60,9 @@ class SceneSpec:
     faces: bool = False  # write each pixel's polygon id to an AOV too (a sensor's table per face is read by it)
     custom_camera: bool = False  # frames may come with camera shaders of their own (a rolling shutter)
     template: Path | None = TEMPLATE if TEMPLATE.is_file() else None
+    # A rig's other cameras (cam1 ..): each frame is rendered through each of them after its own camera (cam0),
+    # from the frame's pose times the camera's mount, T_local_from_camN = T_local_from_cam0 @ T_cam0_from_camN.
+    cameras: tuple[RigCamera, ...] = ()
 
     def setup_request(self) -> dict[str, Any]:
         return {
@@ -75,7 +80,14 @@ class SceneSpec:
             "height": self.intrinsics.height,
             **lens_request(self.intrinsics),
             **({"custom_camera": True} if self.custom_camera else {}),
+            **({"cameras": [rig_camera_request(c) for c in self.cameras]} if self.cameras else {}),
         }
+
+
+def rig_camera_request(camera: RigCamera) -> dict[str, Any]:
+    """The worker's camera object of a rig's camera: its name, its resolution and its lens."""
+    intr = camera.calibration
+    return {"name": camera.name, "width": intr.width, "height": intr.height, **lens_request(intr)}
 
 
 def lens_request(intr: Intrinsics, row_poses: np.ndarray | None = None) -> dict[str, Any]:
@@ -100,6 +112,9 @@ class Frame:
     # HxW int64: the Blender polygon (1-based, ``export_polygons``' order) each pixel's first hit is on (the
     # depth's); 0: no surface; None unless asked
     face: np.ndarray | None = None
+    # The same instant through each of the rig's other cameras (``SceneSpec.cameras``, in order), each in its own
+    # camera's terms (its depth planar along its own axis, its normals in its own frame); () without a rig.
+    views: tuple[Frame, ...] = ()
 
 
 def planar_depth(distance: np.ndarray, ray_z: np.ndarray) -> np.ndarray:
@@ -174,6 +189,9 @@ def decode_frame(path: str | Path, normals: bool = False, faces: str | Path | bo
     return Frame(rgb=linear_to_srgb8(rgb), depth=depth, normal=normal, face=face)
 
 
+RigViewFile = tuple[Intrinsics, Path, np.ndarray]  # a rig camera's render of a frame: its camera, file and pose
+
+
 class BlenderSession(WorkerProcess):
     """One Blender process that imports the mesh once and renders many frames.
 
@@ -187,7 +205,9 @@ class BlenderSession(WorkerProcess):
         # Frames pass through local temp space, not the dataset's disk: a full dataset disk then
         # fails in synthgen's own writes, with a clear message, rather than inside Blender.
         self.scratch = Path(tempfile.mkdtemp(prefix="synthgen-frames-"))
-        self._pending: list[tuple[View, Path, Intrinsics, np.ndarray | None]] = []
+        self._pending: list[
+            tuple[View, Path, Intrinsics, np.ndarray | None, list[tuple[Intrinsics, Path, np.ndarray]]]
+        ] = []
         self._camera: Intrinsics | None = spec.intrinsics  # what the worker's camera is now (None: a rolling one)
         self._rays: dict[Intrinsics, np.ndarray] = {}
         self.info = self.call(spec.setup_request())
@@ -226,7 +246,26 @@ class BlenderSession(WorkerProcess):
             request["lens"] = lens_request(intr)
             self._camera = intr
         self.send(request)
-        self._pending.append((pose, path, intr, row_poses))
+        views: list[RigViewFile] = []
+        for camera in self.spec.cameras:  # the rig's other cameras, in turn, at the same instant
+            if row_poses is not None:
+                raise ValueError("a rig's cameras render without a rolling shutter")
+            T_local_from_camN = pose.T_local_from_cam @ camera.T_cam0_from_cam
+            view_path = path.with_name(f"{path.stem}.{camera.name}.exr")
+            factor = y_stretch(camera.calibration)
+            self.send(
+                {
+                    "op": "render",
+                    "camera": camera.name,
+                    "matrix_world": blender_matrix_world(T_local_from_camN).tolist(),
+                    "y_stretch": None if factor is None else {"camera": T_local_from_camN.tolist(), "factor": factor},
+                    "sun": pose.sun_direction.tolist(),
+                    "path": str(view_path),
+                    **({"faces_path": str(self._faces_path(view_path))} if self._faces_path(view_path) else {}),
+                }
+            )
+            views.append((camera.calibration, view_path, T_local_from_camN))
+        self._pending.append((pose, path, intr, row_poses, views))
 
     def _faces_path(self, path: Path) -> Path | None:
         """Where the worker renders a frame's face AOV again at one sample (a render of several samples a pixel
@@ -238,9 +277,19 @@ class BlenderSession(WorkerProcess):
         return len(self._pending)
 
     def receive(self) -> tuple[View, Frame]:
-        """The oldest submitted frame, decoded; its scratch file is removed."""
-        pose, path, intr, rows = self._pending.pop(0)
+        """The oldest submitted frame, decoded (with its views through the rig's other cameras); its scratch files
+        are removed."""
+        pose, path, intr, rows, views = self._pending.pop(0)
         self.answer()
+        frame = self._decoded(path, intr, pose.T_local_from_cam, rows)
+        seen = []
+        for view_intr, view_path, T_local_from_camN in views:
+            self.answer()
+            seen.append(self._decoded(view_path, view_intr, T_local_from_camN, None))
+        return pose, dataclasses.replace(frame, views=tuple(seen))
+
+    def _decoded(self, path: Path, intr: Intrinsics, T_local_from_cam: np.ndarray, rows: np.ndarray | None) -> Frame:
+        """A rendered frame in its camera's terms: planar depth, normals in the camera's frame."""
         faces = self._faces_path(path)
         try:
             frame = decode_frame(path, self.spec.normals, faces or self.spec.faces)
@@ -248,9 +297,7 @@ class BlenderSession(WorkerProcess):
             path.unlink(missing_ok=True)
             if faces is not None:
                 faces.unlink(missing_ok=True)
-        R_world_from_cam = (
-            pose.T_local_from_cam[:3, :3] if rows is None else pose.T_local_from_cam[:3, :3] @ rows[:, :3, :3]
-        )
+        R_world_from_cam = T_local_from_cam[:3, :3] if rows is None else T_local_from_cam[:3, :3] @ rows[:, :3, :3]
         normal = (
             None
             if frame.normal is None
@@ -266,7 +313,7 @@ class BlenderSession(WorkerProcess):
             depth = planar_depth_in_rows(frame.depth, self.rays(intr), rows)
         else:
             depth = frame.depth if intr.is_pinhole else planar_depth(frame.depth, self.rays(intr)[..., 2])
-        return pose, Frame(frame.rgb, depth, normal, frame.face)
+        return Frame(frame.rgb, depth, normal, frame.face)
 
     def close(self) -> None:
         super().close()

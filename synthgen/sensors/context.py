@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from synthgen.camera.camfx import CameraEffects
+    from synthgen.camera.model import Intrinsics
 
 
 @dataclass(frozen=True)
@@ -15,3 +16,5 @@ class JobFacts:
 
     effects: CameraEffects | None  # the camera's effects (a rolling shutter reads rows at their own poses)
     sequence: bool  # a sequence job (frames in time), not stills or a twin
+    camera: Intrinsics | None = None  # the job's camera (cam0 of a rig), at the job's resolution
+    twin: bool = False  # a twin of a flight's shots (each a photo of one camera)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 from synthgen.errors import SynthgenError
+from synthgen.sensors.cameras import CamerasConfig
 from synthgen.sensors.context import JobFacts
 from synthgen.sensors.imu import ImuConfig
 from synthgen.sensors.labels import LabelsConfig
@@ -35,7 +36,7 @@ class SensorGroup(Protocol):
 
     def record(self, settings: dict[str, Any], job: JobFacts) -> None: ...
 
-    def sensor(self, seed: int) -> Sensor | None: ...
+    def sensor(self, seed: int, job: JobFacts) -> Sensor | None: ...
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,7 @@ class SensorsConfig(Group):
     lidar: LidarConfig = group(LidarConfig)
     imu: ImuConfig = group(ImuConfig)  # sampled along a sequence's trajectory
     labels: LabelsConfig = group(LabelsConfig)  # classes per face, looked up through each pixel's face
+    cameras: CamerasConfig = group(CamerasConfig)  # a rig's other cameras, each frame rendered through each
     # By import path (MODULE:CLASS, synthgen.sensors.plugins); left out of the record while none is given.
     plugins: tuple[str, ...] = ()
 
@@ -97,10 +99,10 @@ class SensorsConfig(Group):
         if not settings["sensors"]:
             settings.pop("sensors")
 
-    def sensors(self, config: Any) -> tuple[Sensor, ...]:
-        """The rig's sensors: synthgen's own that the settings ask for, in order, then the declared ones,
-        each built from the whole job's settings (``config``, its ``of(config)``)."""
-        built = [own.sensor(config.seed) for own in self.own()]
+    def sensors(self, config: Any, job: JobFacts) -> tuple[Sensor, ...]:
+        """The rig's sensors: synthgen's own that the settings ask for, in order (each from the job's seed and
+        facts), then the declared ones, each built from the whole job's settings (``config``, its ``of(config)``)."""
+        built = [own.sensor(config.seed, job) for own in self.own()]
         if self.plugins:
             from synthgen.sensors.plugins import load_sensor
 

@@ -251,7 +251,7 @@ class ImuConfig(Group):
             for key in self.KEYS.values():
                 settings.pop(key)
 
-    def sensor(self, seed: int) -> SimulatedImu | None:
+    def sensor(self, seed: int, job: JobFacts) -> SimulatedImu | None:
         settings = self.settings()
         return None if settings is None else SimulatedImu(settings, seed)
 

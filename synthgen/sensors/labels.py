@@ -735,7 +735,7 @@ class LabelsConfig(Group):
             for key in self.KEYS.values():
                 settings.pop(key)
 
-    def sensor(self, seed: int) -> SimulatedLabels | None:
+    def sensor(self, seed: int, job: JobFacts) -> SimulatedLabels | None:
         if not self.sources:
             return None
         return SimulatedLabels(self.parsed(), self.field, TOLERANCE_M if self.tolerance_m is None else self.tolerance_m)

@@ -534,7 +534,7 @@ class LidarConfig(Group):
         records datasets had before it existed)."""
         MOUNT.record(settings, self.load())
 
-    def sensor(self, seed: int) -> SimulatedLidar | None:
+    def sensor(self, seed: int, job: JobFacts) -> SimulatedLidar | None:
         loaded = self.load()
         return None if loaded is None else SimulatedLidar(loaded[0], loaded[1], seed)
 

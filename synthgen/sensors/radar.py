@@ -519,7 +519,7 @@ class RadarConfig(Group):
         its file); none without a radar."""
         MOUNT.record(settings, self.load())
 
-    def sensor(self, seed: int) -> SimulatedRadar | None:
+    def sensor(self, seed: int, job: JobFacts) -> SimulatedRadar | None:
         loaded = self.load()
         return None if loaded is None else SimulatedRadar(loaded[0], loaded[1], seed)
 

@@ -21,6 +21,7 @@ from synthgen.camera.camfx import CameraEffects
 from synthgen.camera.model import Intrinsics
 from synthgen.camera.motion import FrameMotion
 from synthgen.camera.pose import Pose
+from synthgen.camera.rig import RigCamera
 from synthgen.camera.visibility import surface_depth
 from synthgen.dataset.members import encoded
 from synthgen.render.session import Frame
@@ -122,6 +123,11 @@ class Rig:
 
     def sensor(self, key: str) -> Sensor | None:
         return next((s for s in self.sensors if s.key == key), None)
+
+    @property
+    def cameras(self) -> tuple[RigCamera, ...]:
+        """The rig's cameras beside the job's (``--rig``: cam1 ..), which every frame is rendered through too."""
+        return tuple(c for s in self.sensors if s.key == "cameras" for c in s.cameras)  # type: ignore[attr-defined]
 
     @property
     def needs_faces(self) -> bool:
@@ -251,7 +257,9 @@ def encode_sample(
 ) -> dict[str, bytes]:
     """A still sample's members by suffix (the writer packs them in ``members.MEMBERS`` order)."""
     T = pose.T_local_from_cam
-    seen = Capture(pose.index, frame, frame.depth, intr, T, caster, motion=rig.still_motion(pose.index, T))
+    seen = Capture(
+        pose.index, frame, frame.depth, intr, T, caster, motion=rig.still_motion(pose.index, T), offset=offset
+    )
     members, meta = rig.frame_members(seen)
     return {**members, **encoded({"json": {**sample_meta(pose, intr, rej, frame.depth, offset), **meta}})}
 

@@ -1,0 +1,113 @@
+"""Rigs of cameras (``--rig``): every camera's depth is exact through its own lens from the chained pose.
+
+A Kalibr camchain of a radial-tangential cam0 (a drone camera) and an equidistant cam1 (the paper's fisheye rig),
+cam1 0.6 m to the right and turned 15 deg about y and 5 deg about x, at another resolution; each camera's depth is
+checked pixel by pixel against an independent ray cast (OpenCV's undistortion, Embree through trimesh) from the
+pose the test chains itself: the sample's cam0 pose times the mount it wrote into the camchain.
+"""
+
+from __future__ import annotations
+
+import json
+import tarfile
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from synthgen.config import make_config
+from synthgen.dataset.reader import open_dataset
+from synthgen.dataset.verify import verify
+from synthgen.errors import SynthgenError
+from tests.conftest import DEMO_MESH, DRONE_CAMERA, RIG_CAMERA, run_cli
+from tests.test_lens import independent_depth
+
+# cam1 on cam0 (what the test knows; the camchain holds its inverse, Kalibr's T_c1_c0)
+T_CAM0_FROM_CAM1 = np.eye(4)
+T_CAM0_FROM_CAM1[:3, :3] = Rotation.from_euler("yx", [15.0, 5.0], degrees=True).as_matrix()
+T_CAM0_FROM_CAM1[:3, 3] = [0.6, 0.02, -0.05]
+
+
+def kalibr(camera, chained=None) -> dict:
+    entry = {
+        "camera_model": "pinhole",
+        "intrinsics": [camera.fx, camera.fy, camera.cx, camera.cy],
+        "distortion_model": camera.distortion.model,
+        "distortion_coeffs": list(camera.distortion.coeffs),
+        "resolution": [camera.width, camera.height],
+        "rostopic": "/cam/image_raw",
+    }
+    if chained is not None:
+        entry["T_cn_cnm1"] = np.linalg.inv(chained).tolist()
+    return entry
+
+
+@pytest.fixture(scope="module")
+def camchain(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rig") / "camchain.yaml"
+    cam1 = RIG_CAMERA.resized(640, 480)  # at --width 64 (cam0's 1280 / 20): 32 x 24
+    path.write_text(yaml.safe_dump({"cam0": kalibr(DRONE_CAMERA), "cam1": kalibr(cam1, T_CAM0_FROM_CAM1)}))
+    return path
+
+
+@pytest.mark.slow
+def test_each_camera_depth_is_exact_through_its_lens(camchain, tmp_path):
+    out = tmp_path / "ds"
+    result = run_cli(
+        "render", "--mesh", str(DEMO_MESH), "--rig", str(camchain), "--width", "64", "--n", "2",
+        "--altitude", "25", "45", "--outputs", "rgb,depth,normal", "--device", "cpu", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert verify(out) == ([], 2)
+    ds = open_dataset(out)
+    (rig_camera,) = ds.manifest["cameras"]
+    assert rig_camera["name"] == "cam1" and (rig_camera["width"], rig_camera["height"]) == (32, 24)
+    np.testing.assert_allclose(rig_camera["T_cam0_from_cam"], T_CAM0_FROM_CAM1, atol=1e-12)
+    assert ds.manifest["camera"]["width"] == 64 and ds.manifest["camera"]["distortion"]["model"] == "radtan"
+    for s in ds.iter_samples():
+        views = s.cameras
+        assert list(views) == ["cam0", "cam1"]
+        cam0, cam1 = views["cam0"], views["cam1"]
+        assert cam1.rgb.shape == (24, 32, 3) and cam1.normal is not None and cam1.normal.shape == (24, 32, 3)
+        chained = cam0.T_world_from_cam @ T_CAM0_FROM_CAM1  # the test's own chain
+        np.testing.assert_allclose(cam1.T_world_from_cam, chained, atol=1e-9)
+        lenses = ((cam0, DRONE_CAMERA.resized(64), cam0.T_world_from_cam), (cam1, RIG_CAMERA.resized(32), chained))
+        for view, intr, T in lenses:
+            np.testing.assert_allclose(view.K, intr.K, atol=1e-9)
+            ref = independent_depth(DEMO_MESH, intr, T)
+            assert not np.isnan(ref).any(), f"{view.name} sees past the mesh: the sky rule holds for every camera"
+            err = np.abs(view.depth.astype(np.float64) - ref)
+            print(f"\n{s.key} {view.name}: depth error median {np.median(err) * 1e3:.4f}, max {err.max() * 1e3:.4f} mm")
+            assert np.median(err) < 1e-3 and err.max() < 1e-2, view.name
+    with tarfile.open(next((out / "shards").glob("*.tar"))) as tar:
+        names = tar.getnames()
+    assert names[:7] == [f"000000000.{m}" for m in ("rgb.png", "depth.exr", "normal.exr", "cam1.rgb.png",
+                                                       "cam1.depth.exr", "cam1.normal.exr", "json")]  # fmt: skip
+
+
+def test_rig_is_refused_where_it_makes_no_sense(camchain, tmp_path):
+    base = {"mesh": str(DEMO_MESH), "out": str(tmp_path / "o"), "rig": str(camchain)}
+    with pytest.raises(SynthgenError, match="a twin's shots are photos of one camera each"):
+        make_config({**base, "poses": str(tmp_path / "cameras.json")})
+    with pytest.raises(SynthgenError, match="rig's cameras in sequences are not supported yet"):
+        make_config({**base, "trajectory": "survey", "frames": 3})
+    lone = tmp_path / "lone.yaml"
+    lone.write_text(yaml.safe_dump({"cam0": kalibr(DRONE_CAMERA)}))
+    with pytest.raises(SynthgenError, match="has cam0 alone"):
+        make_config({**base, "rig": str(lone), "n": 1})
+    with pytest.raises(SynthgenError, match="makes cam1 32.5 px wide: pick a width"):
+        make_config({**base, "n": 1, "width": 65, "height": 49})
+    result = run_cli("render", "--mesh", str(DEMO_MESH), "--rig", str(camchain), "--camera", str(camchain),
+                     "--n", "1", "--out", str(tmp_path / "o2"))  # fmt: skip
+    assert result.returncode != 0 and "holds the job's camera (its cam0): leave --camera out" in result.stderr
+    assert not (tmp_path / "o2").exists()
+
+
+def test_record_holds_the_cameras_numbers_not_the_files_name(camchain, tmp_path):
+    settings = {"mesh": str(DEMO_MESH), "out": str(tmp_path / "o"), "n": 1, "rig": str(camchain),
+                **DRONE_CAMERA.resized(64).settings()}  # fmt: skip
+    record = make_config(settings).dataset_settings()
+    (cam1,) = record["rig"]
+    assert cam1["name"] == "cam1" and str(camchain) not in json.dumps(record)
+    assert "rig" not in make_config({k: v for k, v in settings.items() if k != "rig"}).dataset_settings()
