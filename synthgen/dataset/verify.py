@@ -108,8 +108,8 @@ def verify(root: str | Path) -> tuple[list[str], int]:
                     )
                     problem = member.check(s.channel(member.name), h, w)
                     if problem is None and member.camera is not None and member.name.endswith(".normal"):
-                        rays = _camera_rays(cameras[member.camera])
-                        if (np.einsum("...i,...i", s.channel(member.name), rays) > 0).any():
+                        view_rays = _camera_rays(cameras[member.camera])
+                        if (np.einsum("...i,...i", s.channel(member.name), view_rays) > 0).any():
                             problem = "holds normals facing away from the camera"
                     if problem is None and member.against_manifest is not None:
                         problem = member.against_manifest(s.channel(member.name), manifest)
