@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -366,13 +367,53 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
     fig.colorbar(im, ax=ax_depth, fraction=0.05, pad=0.02).set_label("m", fontsize=7)
     blur = f", blur {meta['blur_ratio']:.1f}x" if meta.get("blur_ratio") is not None else ""  # texel / pixel GSD
     # Members of sensors declared outside the package (--sensor): named, with their shape.
-    added = "".join(f"; {name} {'x'.join(map(str, np.shape(value)))}" for name, value in sample.extra.items())
+    added = "".join(
+        f"; {name} {'x'.join(map(str, np.shape(value)))}"
+        for name, value in sample.extra.items()
+        if not RIG_MEMBER.fullmatch(name)  # a rig's other cameras have a panel of their own
+    )
     ax_depth.set_title(
         f"depth {sample.depth.min():.1f}..{sample.depth.max():.1f} m{blur}{radar}{lidar}{added}", fontsize=7
     )
     for ax in (ax_rgb, ax_depth):
         ax.set_xticks([])
         ax.set_yticks([])
+
+
+RIG_MEMBER = re.compile(r"cam\d+\..+")
+
+
+def rig_strip(sample: Sample) -> tuple[np.ndarray, list[tuple[float, str]]] | None:
+    """A rig's other cameras' images side by side, each scaled to cam0's height (None without a rig), and
+    where each one's name goes (x of its centre, name)."""
+    views = [v for name, v in sample.cameras.items() if name != "cam0"]
+    if not views:
+        return None
+    height = sample.rgb.shape[0]
+    tiles, names, x = [], [], 0.0
+    for view in views:
+        h, w = view.rgb.shape[:2]
+        width = max(1, round(w * height / h))
+        tiles += [
+            cv2.resize(view.rgb, (width, height), interpolation=cv2.INTER_AREA),
+            np.zeros((height, 2, 3), np.uint8),
+        ]
+        names.append((x + width / 2, view.name))
+        x += width + 2
+    return np.concatenate(tiles[:-1], axis=1), names
+
+
+def _draw_rig(ax: Any, sample: Sample) -> None:
+    strip = rig_strip(sample)
+    assert strip is not None
+    image, names = strip
+    ax.imshow(image, interpolation="antialiased")
+    for x, name in names:
+        ax.text(x, 2, name, fontsize=6, color="white", ha="center", va="top",
+                bbox={"boxstyle": "round,pad=0.1", "fc": "black", "alpha": 0.5, "lw": 0})  # fmt: skip
+    ax.set_title("the rig's other cameras", fontsize=7)
+    ax.set_xticks([])
+    ax.set_yticks([])
 
 
 def draw(
@@ -411,7 +452,9 @@ def build(ov: Overview, samples: list[Sample], seed: int = 0) -> tuple[Figure, d
     panels = {"map": ax_map, "altitude": ax_hist[0], "tilt": ax_hist[1], "depth": ax_hist[2]}
     if samples:
         rows = -(-len(samples) // SAMPLES_PER_ROW)
-        per = 3 if any(s.lidar is not None for s in samples) else 2  # + the scan from above
+        lidar = any(s.lidar is not None for s in samples)
+        rig = any(len(s.cameras) > 1 for s in samples)
+        per = 2 + lidar + rig  # + the scan from above, + a rig's other cameras
         sheet = fig.add_gridspec(
             rows,
             per * SAMPLES_PER_ROW,
@@ -431,6 +474,10 @@ def build(ov: Overview, samples: list[Sample], seed: int = 0) -> tuple[Figure, d
                 ax_top = fig.add_subplot(sheet[r, per * c + 2])
                 _draw_lidar_top(fig, ax_top, sample)
                 panels[f"{sample.key}.lidar"] = ax_top
+            if rig and len(sample.cameras) > 1:
+                ax_rig = fig.add_subplot(sheet[r, per * c + 2 + lidar])
+                _draw_rig(ax_rig, sample)
+                panels[f"{sample.key}.cameras"] = ax_rig
     return fig, panels
 
 
