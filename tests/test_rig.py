@@ -16,6 +16,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from synthgen.commands.preview import preview_dataset
 from synthgen.config import make_config
 from synthgen.dataset.reader import open_dataset
 from synthgen.dataset.verify import verify
@@ -80,6 +81,18 @@ def test_each_camera_depth_is_exact_through_its_lens(camchain, tmp_path):
             err = np.abs(view.depth.astype(np.float64) - ref)
             print(f"\n{s.key} {view.name}: depth error median {np.median(err) * 1e3:.4f}, max {err.max() * 1e3:.4f} mm")
             assert np.median(err) < 1e-3 and err.max() < 1e-2, view.name
+    panels = preview_dataset(out, tmp_path / "preview.png", n=2)["panels"]
+    assert {"000000000.cameras", "000000001.cameras"} <= set(panels)  # each sample's other cameras, drawn
+    from tests.test_view import read_recording  # Rerun's reader of the .rrd
+
+    done = run_cli("view", str(out), "--rrd", str(tmp_path / "v.rrd"))
+    assert done.returncode == 0, done.stderr
+    rec = read_recording(tmp_path / "v.rrd")
+    mount = rec["/world/cameras/000000000/cam1"]  # cam1's frustum on its mount, under cam0's pose
+    np.testing.assert_allclose(mount["Transform3D:translation"][0][0], T_CAM0_FROM_CAM1[:3, 3], atol=1e-6)
+    R = np.asarray(mount["Transform3D:mat3x3"][0][0]).reshape(3, 3, order="F")  # Rerun's Mat3x3: column-major
+    np.testing.assert_allclose(R, T_CAM0_FROM_CAM1[:3, :3], atol=1e-6)
+    assert rec["/world/cameras/000000000/cam1/image"]["Pinhole:resolution"][0][0] == [32.0, 24.0]
     with tarfile.open(next((out / "shards").glob("*.tar"))) as tar:
         names = tar.getnames()
     assert names[:7] == [f"000000000.{m}" for m in ("rgb.png", "depth.exr", "normal.exr", "cam1.rgb.png",

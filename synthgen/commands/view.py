@@ -196,6 +196,22 @@ def log_sample(rec: Any, rr: Any, sample: Sample, sequence: bool, args: argparse
         from synthgen.dataset.codec import eight_bit
 
         rec.log(f"{cam}/image/photo", rr.Image(eight_bit(sample.photo)))
+    for name, view in sample.cameras.items():  # a rig's other cameras: each a frustum on its mount under cam0's
+        if name == "cam0":
+            continue
+        mount = np.asarray(view.meta["T_cam0_from_cam"], dtype=np.float64)
+        rec.log(f"{cam}/{name}", rr.Transform3D(translation=mount[:3, 3], mat3x3=mount[:3, :3]))
+        rec.log(
+            f"{cam}/{name}/image",
+            rr.Pinhole(
+                image_from_camera=view.K,
+                resolution=[int(view.meta["width"]), int(view.meta["height"])],
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=plane_distance(view.depth),
+            ),
+        )
+        rec.log(f"{cam}/{name}/image/rgb", rr.Image(view.rgb))
+        rec.log(f"{cam}/{name}/image/depth", rr.DepthImage(view.depth, meter=1.0))
     world, colours = camera_points(sample, args.point_step)
     rec.log(points, rr.Points3D(world, colors=colours, radii=rr.Radius.ui_points(2.0)))
     if sample.radar is not None and "radar" in meta:
