@@ -16,6 +16,7 @@ from synthgen.camera.camfx import CameraEffects, load_effects
 from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.errors import SynthgenError
 from synthgen.mesh.geodesy import ALTITUDE_REFERENCES
+from synthgen.sensors.cameras import rig_cameras
 from synthgen.sensors.context import JobFacts
 from synthgen.sensors.groups import SensorsConfig
 from synthgen.settings import Group, build, group, paths, tuple_settings
@@ -293,11 +294,14 @@ class RenderConfig(Group):
             )
 
     def _facts(self, effects: CameraEffects | None) -> JobFacts:
+        camera = intrinsics_of(self)
+        rig = self.sensors.cameras.rig
         return JobFacts(
             effects=effects,
             sequence=self.sequence.trajectory is not None,
-            camera=intrinsics_of(self),
+            camera=camera,
             twin=bool(self.twin.poses),
+            rig=rig_cameras(rig, camera) if isinstance(rig, str) else (),
         )
 
     def _validate_blur(self) -> None:

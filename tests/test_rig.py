@@ -8,14 +8,17 @@ pose the test chains itself: the sample's cam0 pose times the mount it wrote int
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tarfile
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from synthgen.camera.model import Distortion, Intrinsics
 from synthgen.commands.preview import preview_dataset
 from synthgen.config import make_config
 from synthgen.dataset.reader import open_dataset
@@ -105,12 +108,26 @@ def test_rig_is_refused_where_it_makes_no_sense(camchain, tmp_path):
         make_config({**base, "poses": str(tmp_path / "cameras.json")})
     with pytest.raises(SynthgenError, match="rig's cameras in sequences are not supported yet"):
         make_config({**base, "trajectory": "survey", "frames": 3})
+    level = tmp_path / "level.yaml"  # cam1 0.3 m to the right of cam0, of cam0's size
+    beside = np.eye(4)
+    beside[0, 3] = 0.3
+    level.write_text(yaml.safe_dump({"cam0": kalibr(DRONE_CAMERA), "cam1": kalibr(DRONE_CAMERA, beside)}))
     lone = tmp_path / "lone.yaml"
     lone.write_text(yaml.safe_dump({"cam0": kalibr(DRONE_CAMERA)}))
     with pytest.raises(SynthgenError, match="has cam0 alone"):
         make_config({**base, "rig": str(lone), "n": 1})
     with pytest.raises(SynthgenError, match="makes cam1 32.5 px wide: pick a width"):
         make_config({**base, "n": 1, "width": 65, "height": 49})
+    with pytest.raises(SynthgenError, match="--stereo names two cameras of a rig: it needs --rig FILE"):
+        make_config({**base, "n": 1, "rig": None, "stereo": ("cam0", "cam1")})
+    with pytest.raises(SynthgenError, match="the rig has no cam2 \\(it has cam0, cam1\\)"):
+        make_config({**base, "n": 1, "stereo": ("cam0", "cam2")})
+    with pytest.raises(SynthgenError, match="the pair is 64x48 and 32x24; a stereo pair is of one size"):
+        make_config({**base, "n": 1, **DRONE_CAMERA.resized(64).settings(), "stereo": ("cam0", "cam1")})
+    with pytest.raises(SynthgenError, match="cam0 is not to the right of cam1 .*name the left camera first"):
+        make_config(
+            {**base, "n": 1, **DRONE_CAMERA.resized(64).settings(), "rig": str(level), "stereo": ("cam1", "cam0")}
+        )
     result = run_cli("render", "--mesh", str(DEMO_MESH), "--rig", str(camchain), "--camera", str(camchain),
                      "--n", "1", "--out", str(tmp_path / "o2"))  # fmt: skip
     assert result.returncode != 0 and "holds the job's camera (its cam0): leave --camera out" in result.stderr
@@ -124,3 +141,54 @@ def test_record_holds_the_cameras_numbers_not_the_files_name(camchain, tmp_path)
     (cam1,) = record["rig"]
     assert cam1["name"] == "cam1" and str(camchain) not in json.dumps(record)
     assert "rig" not in make_config({k: v for k, v in settings.items() if k != "rig"}).dataset_settings()
+
+
+@pytest.mark.slow
+def test_stereo_disparity_is_exact_on_the_rectified_pair(tmp_path):
+    """A forward pair of radial-tangential cameras 0.5 m apart, toed in 1 deg: the test rectifies it with
+    cv2.stereoRectify itself and casts every rectified left pixel's ray into the mesh (Embree): the hit's depth
+    gives fx B / Z, and projecting the hit into the rectified right camera gives the same row and u - d."""
+    cam0 = DRONE_CAMERA.resized(64)
+    lens = Distortion("radtan", (-0.2, 0.06, 0.0, 0.0))
+    cam1 = dataclasses.replace(cam0, fx=cam0.fx * 0.99, cx=cam0.cx + 0.7, distortion=lens)
+    mount = np.eye(4)
+    mount[:3, :3] = Rotation.from_euler("y", -1.0, degrees=True).as_matrix()
+    mount[:3, 3] = [0.5, 0.0, 0.01]
+    chain = tmp_path / "pair.yaml"
+    chain.write_text(yaml.safe_dump({"cam0": kalibr(cam0), "cam1": kalibr(cam1, mount)}))
+    out = tmp_path / "ds"
+    result = run_cli(
+        "render", "--mesh", str(DEMO_MESH), "--rig", str(chain), "--stereo", "cam0", "cam1", "--n", "2",
+        "--altitude", "25", "45", "--device", "cpu", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert verify(out) == ([], 2)
+    T_cam1_from_cam0 = np.linalg.inv(mount)
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(
+        cam0.K, np.array(cam0.distortion.coeffs), cam1.K, np.array(cam1.distortion.coeffs), (64, 48),
+        T_cam1_from_cam0[:3, :3], T_cam1_from_cam0[:3, 3], flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0,
+    )  # fmt: skip
+    fx, B = P1[0, 0], -P2[0, 3] / P2[0, 0]
+    assert B == pytest.approx(0.5, abs=0.02)
+    ds = open_dataset(out)
+    assert ds.manifest["stereo"]["baseline_m"] == pytest.approx(B, rel=1e-9)
+    for s in ds.iter_samples():
+        left, right = np.eye(4), np.eye(4)
+        left[:3, :3], right[:3, :3] = R1.T, R2.T
+        T_world_from_left = s.T_world_from_cam @ left
+        T_world_from_right = s.T_world_from_cam @ mount @ right
+        np.testing.assert_allclose(s.meta["stereo"]["T_world_from_left"], T_world_from_left, atol=1e-9)
+        rectified = Intrinsics(64, 48, P1[0, 0], P1[1, 1], P1[0, 2], P1[1, 2])
+        Z = independent_depth(DEMO_MESH, rectified, T_world_from_left)
+        assert not np.isnan(Z).any()
+        d = s.extra["stereo.disparity"].astype(np.float64)
+        np.testing.assert_allclose(d, fx * B / Z, rtol=1e-4)  # Embree's float32 hits: about 10 um at 40 m
+        us, vs = np.meshgrid(np.arange(64.0), np.arange(48.0))
+        rays = np.stack([(us - P1[0, 2]) / P1[0, 0], (vs - P1[1, 2]) / P1[1, 1], np.ones_like(us)], axis=-1)
+        X_world = (rays * Z[..., None]) @ T_world_from_left[:3, :3].T + T_world_from_left[:3, 3]
+        in_right = (X_world - T_world_from_right[:3, 3]) @ T_world_from_right[:3, :3]  # the right camera's frame
+        u_r = P2[0, 0] * in_right[..., 0] / in_right[..., 2] + P2[0, 2]
+        v_r = P2[1, 1] * in_right[..., 1] / in_right[..., 2] + P2[1, 2]
+        np.testing.assert_allclose(v_r, vs, atol=1e-3)  # rectified: the same row
+        np.testing.assert_allclose(us - u_r, d, atol=1e-3)  # and the disparity apart
+        assert s.extra["stereo.left"].shape == s.extra["stereo.right"].shape == (48, 64, 3)

@@ -480,6 +480,52 @@ def _rig_row(n: int, base: Channel) -> Channel:
 RIG_ROWS: tuple[Channel, ...] = tuple(
     _rig_row(n, m) for n in range(1, RIG_CAMERAS) for m in MEMBERS if m.name in RIG_CHANNELS
 )
+# A rig's stereo pair (``--stereo A B``): its rectified images and their disparity (``synthgen.sensors.stereo``).
+STEREO_ROWS: tuple[Channel, ...] = (
+    Channel(
+        "stereo.left",
+        "stereo.left.png",
+        decode_png,
+        _image,
+        False,
+        "the stereo pair's rectified left image, 8-bit sRGB (a pinhole render of the rectified camera)",
+        encode=encode_png,
+        source="render:Combined through the rectified left camera (cv2.stereoRectify's R1, P1)",
+        asked_by="--rig FILE --stereo A B",
+        flip_horizontal=MIRROR,
+        resize=BICUBIC,
+        feature=IMAGE,
+        camera="stereo",
+    ),
+    Channel(
+        "stereo.right",
+        "stereo.right.png",
+        decode_png,
+        _image,
+        False,
+        "the stereo pair's rectified right image, 8-bit sRGB",
+        encode=encode_png,
+        source="render:Combined through the rectified right camera (cv2.stereoRectify's R2, P2)",
+        asked_by="--rig FILE --stereo A B",
+        flip_horizontal=MIRROR,
+        resize=BICUBIC,
+        feature=IMAGE,
+        camera="stereo",
+    ),
+    Channel(
+        "stereo.disparity",
+        "stereo.disparity.exr",
+        decode_depth_exr,
+        _depth,
+        False,
+        "the rectified pair's disparity in pixels, one float32 channel Y: fx B / depth (u_left - u_right)",
+        encode=encode_depth_exr,
+        source="host:fx B / the rectified left camera's planar depth",
+        asked_by="--rig FILE --stereo A B",
+        feature=BINARY,
+        camera="stereo",
+    ),
+)
 # The channels of sensors declared outside the package (``register``), in the order they were added, and
 # the key of the sensor that writes each (its record's key in the manifest), by suffix.
 ADDED: list[Channel] = []
@@ -502,7 +548,7 @@ def classes_of(manifest: Mapping[str, Any]) -> dict[str, str]:
 
 def rows() -> tuple[Channel, ...]:
     """Every channel a sample may hold, in packing order: the table's, then the added ones, the JSON last."""
-    return (*MEMBERS[:-1], *RIG_ROWS, *ADDED, MEMBERS[-1])
+    return (*MEMBERS[:-1], *RIG_ROWS, *STEREO_ROWS, *ADDED, MEMBERS[-1])
 
 
 def _index() -> None:

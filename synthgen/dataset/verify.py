@@ -55,7 +55,9 @@ def verify(root: str | Path) -> tuple[list[str], int]:
     promised += [
         m.suffix
         for m in rows()
-        if m.camera in rig and (m.suffix.endswith(("rgb.png", "depth.exr")) or "normal" in config.get("outputs", ()))
+        if m.camera in rig
+        and (m.suffix.endswith(("rgb.png", "depth.exr")) or "normal" in config.get("outputs", ()))
+        or (m.camera == "stereo" and "stereo" in manifest)
     ]
     found: dict[int, tuple[dict[str, Any], set[str]]] = {}
     normals = "normal.exr" in promised
@@ -94,6 +96,8 @@ def verify(root: str | Path) -> tuple[list[str], int]:
                     problems.append(f"{where}: JSON index {index} differs from its key")
                 cameras = {c.get("name"): c for c in s.meta.get("cameras", ()) if isinstance(c, dict)}
                 stated = [{k: v for k, v in c.items() if k != "T_world_from_cam"} for c in cameras.values()]
+                if isinstance(s.meta.get("stereo"), dict):  # the rectified pair's size, for its members
+                    cameras["stereo"] = s.meta["stereo"]
                 if rig and stated != manifest["cameras"]:
                     problems.append(f"{where}: the JSON's cameras differ from the manifest's rig")
                 for suffix in members:

@@ -113,7 +113,7 @@ class PoseSearch:
     def redo(self, pose: Pose, frame: Frame) -> Pose | None:
         """None when the render is kept; the next candidate when the pre-check missed a hole (in any camera of
         a rig)."""
-        if depth_is_valid(frame.depth) and all(depth_is_valid(view.depth) for view in frame.views):
+        if depth_is_valid(frame.depth) and all(depth_is_valid(view.depth) for view in frame.views.values()):
             return None
         rej = self._rejections[pose.index]
         rej.render += 1

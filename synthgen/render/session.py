@@ -5,7 +5,8 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import tempfile
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -112,9 +113,9 @@ class Frame:
     # HxW int64: the Blender polygon (1-based, ``export_polygons``' order) each pixel's first hit is on (the
     # depth's); 0: no surface; None unless asked
     face: np.ndarray | None = None
-    # The same instant through each of the rig's other cameras (``SceneSpec.cameras``, in order), each in its own
-    # camera's terms (its depth planar along its own axis, its normals in its own frame); () without a rig.
-    views: tuple[Frame, ...] = ()
+    # The same instant through each of the rig's other cameras (``SceneSpec.cameras``), by name, each in its own
+    # camera's terms (its depth planar along its own axis, its normals in its own frame); empty without a rig.
+    views: Mapping[str, Frame] = field(default_factory=dict)
 
 
 def planar_depth(distance: np.ndarray, ray_z: np.ndarray) -> np.ndarray:
@@ -189,7 +190,7 @@ def decode_frame(path: str | Path, normals: bool = False, faces: str | Path | bo
     return Frame(rgb=linear_to_srgb8(rgb), depth=depth, normal=normal, face=face)
 
 
-RigViewFile = tuple[Intrinsics, Path, np.ndarray]  # a rig camera's render of a frame: its camera, file and pose
+RigViewFile = tuple[str, Intrinsics, Path, np.ndarray]  # a rig camera's render of a frame: name, camera, file, pose
 
 
 class BlenderSession(WorkerProcess):
@@ -205,9 +206,8 @@ class BlenderSession(WorkerProcess):
         # Frames pass through local temp space, not the dataset's disk: a full dataset disk then
         # fails in synthgen's own writes, with a clear message, rather than inside Blender.
         self.scratch = Path(tempfile.mkdtemp(prefix="synthgen-frames-"))
-        self._pending: list[
-            tuple[View, Path, Intrinsics, np.ndarray | None, list[tuple[Intrinsics, Path, np.ndarray]]]
-        ] = []
+        # (pose, file, camera, rolling rows, each rig camera's view of it)
+        self._pending: list[tuple[View, Path, Intrinsics, np.ndarray | None, list[RigViewFile]]] = []
         self._camera: Intrinsics | None = spec.intrinsics  # what the worker's camera is now (None: a rolling one)
         self._rays: dict[Intrinsics, np.ndarray] = {}
         self.info = self.call(spec.setup_request())
@@ -264,7 +264,7 @@ class BlenderSession(WorkerProcess):
                     **({"faces_path": str(self._faces_path(view_path))} if self._faces_path(view_path) else {}),
                 }
             )
-            views.append((camera.calibration, view_path, T_local_from_camN))
+            views.append((camera.name, camera.calibration, view_path, T_local_from_camN))
         self._pending.append((pose, path, intr, row_poses, views))
 
     def _faces_path(self, path: Path) -> Path | None:
@@ -282,11 +282,11 @@ class BlenderSession(WorkerProcess):
         pose, path, intr, rows, views = self._pending.pop(0)
         self.answer()
         frame = self._decoded(path, intr, pose.T_local_from_cam, rows)
-        seen = []
-        for view_intr, view_path, T_local_from_camN in views:
+        seen = {}
+        for name, view_intr, view_path, T_local_from_camN in views:
             self.answer()
-            seen.append(self._decoded(view_path, view_intr, T_local_from_camN, None))
-        return pose, dataclasses.replace(frame, views=tuple(seen))
+            seen[name] = self._decoded(view_path, view_intr, T_local_from_camN, None)
+        return pose, dataclasses.replace(frame, views=seen)
 
     def _decoded(self, path: Path, intr: Intrinsics, T_local_from_cam: np.ndarray, rows: np.ndarray | None) -> Frame:
         """A rendered frame in its camera's terms: planar depth, normals in the camera's frame."""

@@ -87,8 +87,7 @@ class CamerasConfig(Group):
             raise SynthgenError("--rig renders stills; a rig's cameras in sequences are not supported yet")
         if job.effects is not None:
             raise SynthgenError("--rig with --camera-effects is not supported yet: render the rig's cameras ideal")
-        cameras = rig_cameras(self.rig, job.camera)
-        if not cameras:
+        if not job.rig:
             raise SynthgenError(f"--rig {self.rig} has cam0 alone: a rig renders two cameras or more")
 
     def record(self, settings: dict[str, Any], job: JobFacts) -> None:
@@ -97,10 +96,10 @@ class CamerasConfig(Group):
         if self.rig is None:
             settings.pop("rig")
         else:
-            settings["rig"] = RigCameras(rig_cameras(self.rig, job.camera)).record()
+            settings["rig"] = RigCameras(job.rig).record()
 
     def sensor(self, seed: int, job: JobFacts) -> RigCameras | None:
-        return None if self.rig is None else RigCameras(rig_cameras(self.rig, job.camera))
+        return None if self.rig is None else RigCameras(job.rig)
 
 
 @dataclass(frozen=True)
@@ -109,6 +108,11 @@ class RigCameras:
 
     key: ClassVar[str] = "cameras"
     cameras: tuple[RigCamera, ...]
+
+    @property
+    def views(self) -> tuple[RigCamera, ...]:
+        """The cameras the render adds for this sensor (``Rig.cameras``): the rig's own."""
+        return self.cameras
 
     def record(self) -> list[dict[str, Any]]:
         """Each camera as the manifest states it: name, lens, size and mount."""
@@ -121,12 +125,11 @@ class RigCameras:
         """``camN.rgb.png``, ``camN.depth.exr`` (and ``camN.normal.exr``) of each view, and the JSON's entry: each
         camera's lens, size and pose in the mesh's own (world) coordinates."""
         views = capture.frame.views
-        if len(views) != len(self.cameras):
-            raise ValueError(f"a frame with {len(views)} views for a rig of {len(self.cameras)} more cameras")
         offset = np.zeros(3) if capture.offset is None else capture.offset
         values: dict[str, Any] = {}
         entry = []
-        for camera, view in zip(self.cameras, views):
+        for camera in self.cameras:
+            view = views[camera.name]
             values[f"{camera.name}.rgb.png"] = view.rgb
             values[f"{camera.name}.depth.exr"] = view.depth
             if view.normal is not None:

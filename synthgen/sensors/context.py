@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from synthgen.camera.camfx import CameraEffects
     from synthgen.camera.model import Intrinsics
+    from synthgen.camera.rig import RigCamera
 
 
 @dataclass(frozen=True)
@@ -18,3 +19,4 @@ class JobFacts:
     sequence: bool  # a sequence job (frames in time), not stills or a twin
     camera: Intrinsics | None = None  # the job's camera (cam0 of a rig), at the job's resolution
     twin: bool = False  # a twin of a flight's shots (each a photo of one camera)
+    rig: tuple[RigCamera, ...] = ()  # a rig's cameras after cam0 (``--rig``), at the job's scale

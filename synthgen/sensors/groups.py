@@ -20,6 +20,7 @@ from synthgen.sensors.imu import ImuConfig
 from synthgen.sensors.labels import LabelsConfig
 from synthgen.sensors.lidar import LidarConfig
 from synthgen.sensors.radar import RadarConfig
+from synthgen.sensors.stereo import StereoConfig
 from synthgen.settings import Group, group
 
 if TYPE_CHECKING:
@@ -50,6 +51,7 @@ class SensorsConfig(Group):
     imu: ImuConfig = group(ImuConfig)  # sampled along a sequence's trajectory
     labels: LabelsConfig = group(LabelsConfig)  # classes per face, looked up through each pixel's face
     cameras: CamerasConfig = group(CamerasConfig)  # a rig's other cameras, each frame rendered through each
+    stereo: StereoConfig = group(StereoConfig)  # a pair of the rig's cameras, rectified, with its disparity
     # By import path (MODULE:CLASS, synthgen.sensors.plugins); left out of the record while none is given.
     plugins: tuple[str, ...] = ()
 

@@ -126,8 +126,9 @@ class Rig:
 
     @property
     def cameras(self) -> tuple[RigCamera, ...]:
-        """The rig's cameras beside the job's (``--rig``: cam1 ..), which every frame is rendered through too."""
-        return tuple(c for s in self.sensors if s.key == "cameras" for c in s.cameras)  # type: ignore[attr-defined]
+        """The cameras every frame is rendered through beside the job's: each sensor's ``views`` (a rig's cam1 ..,
+        a stereo pair's rectified cameras), in the sensors' order."""
+        return tuple(c for s in self.sensors for c in getattr(s, "views", ()))
 
     @property
     def needs_faces(self) -> bool:
