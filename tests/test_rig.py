@@ -192,3 +192,25 @@ def test_stereo_disparity_is_exact_on_the_rectified_pair(tmp_path):
         np.testing.assert_allclose(v_r, vs, atol=1e-3)  # rectified: the same row
         np.testing.assert_allclose(us - u_r, d, atol=1e-3)  # and the disparity apart
         assert s.extra["stereo.left"].shape == s.extra["stereo.right"].shape == (48, 64, 3)
+    # export --format stereo: left/right/disparity folders with Middlebury's calib.txt, read back by readers written
+    # here from the formats' documents (PFM: a text header "Pf", width height, a negative scale for little-endian,
+    # then rows bottom up) and by OpenCV's own PFM reader
+    from synthgen.commands.export import export
+
+    export(out, tmp_path / "pair", "stereo")
+    export(out, tmp_path / "kitti", "stereo", "png")
+    calib = dict(line.split("=", 1) for line in (tmp_path / "pair" / "calib.txt").read_text().splitlines())
+    assert float(calib["baseline"]) == pytest.approx(1000 * B, rel=1e-9) and calib["width"] == "64"
+    assert np.fromstring(calib["cam0"].strip("[]").replace(";", " "), sep=" ").reshape(3, 3)[0, 0] == pytest.approx(fx)
+    for s in ds.iter_samples():
+        raw = (tmp_path / "pair" / "disparity" / f"{s.key}.pfm").read_bytes()
+        magic, size, scale, data = raw.split(b"\n", 3)
+        w, h = (int(v) for v in size.split())
+        assert magic == b"Pf" and float(scale) < 0 and (w, h) == (64, 48)
+        pfm = np.frombuffer(data, dtype="<f4").reshape(h, w)[::-1]
+        np.testing.assert_array_equal(pfm, s.extra["stereo.disparity"])
+        np.testing.assert_array_equal(cv2.imread(str(tmp_path / "pair" / "disparity" / f"{s.key}.pfm"), -1), pfm)
+        kitti = cv2.imread(str(tmp_path / "kitti" / "disparity" / f"{s.key}.png"), cv2.IMREAD_UNCHANGED)
+        assert kitti.dtype == np.uint16 and np.abs(kitti / 256.0 - pfm).max() <= 1 / 512 + 1e-6
+        left = cv2.imread(str(tmp_path / "pair" / "left" / f"{s.key}.png"))[:, :, ::-1]
+        np.testing.assert_array_equal(left, s.extra["stereo.left"])

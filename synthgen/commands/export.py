@@ -15,6 +15,8 @@ position and orientation of the Blender camera object (looking down its -z, y up
 euroc, tum (sequence datasets): one folder per sequence in the EuRoC / ASL layout (cam0, depth0, imu0,
 state_groundtruth_estimate0 under ``mav0``) or the TUM RGB-D one (rgb, depth, rgb.txt, depth.txt,
 groundtruth.txt, accelerometer.txt); docs/sequences.md ("Export for SLAM and VIO") says what each file holds.
+stereo (a rig's ``--stereo`` pair): ``left/<key>.png``, ``right/<key>.png``, ``disparity/<key>.pfm`` (SceneFlow's
+format) or KITTI's 16-bit PNG, Middlebury's ``calib.txt`` and ``calibration.json``.
 
 Which format takes which dataset kind, and how, is the table ``FORMATS``: no kind is tested elsewhere.
 """
@@ -44,7 +46,7 @@ from synthgen.dataset.reader import Dataset, iter_shard_members, open_dataset
 from synthgen.errors import SynthgenError
 from synthgen.poses.sfm.csvfile import CAMERA_COLUMNS, LENS_COLUMNS, lens_cells
 
-DEPTH_FORMATS = ("exr", "npy", "png")
+DEPTH_FORMATS = ("exr", "npy", "png", "pfm")
 JPEG_QUALITY = 95
 SCALARS = (
     "altitude_m",
@@ -403,6 +405,65 @@ def _export_sequences(
     }
 
 
+# --- stereo: a rig's rectified pair, as stereo trainers read it ------------------------------------------
+
+KITTI_DISPARITY_SCALE = 256.0  # KITTI's 16-bit disparity PNG holds pixels x 256 (0: no disparity)
+
+
+def pfm_bytes(image: np.ndarray) -> bytes:
+    """A one-channel float32 image as a PFM ("Pf", little-endian: a negative scale; rows from the bottom up),
+    the format SceneFlow's disparities come in."""
+    h, w = image.shape
+    return f"Pf\n{w} {h}\n-1.0\n".encode("ascii") + np.ascontiguousarray(image[::-1], dtype="<f4").tobytes()
+
+
+def middlebury_calib(stereo: dict[str, Any], max_disparity: float) -> str:
+    """Middlebury 2014's calib.txt of the rectified pair: both cameras' K, doffs 0 (the principal points are
+    equal), the baseline in mm, the size and ndisp (the disparities' bound, rounded up to a multiple of 16)."""
+    K = np.asarray(stereo["K"], dtype=np.float64)
+    cam = f"[{K[0, 0]!r} 0 {K[0, 2]!r}; 0 {K[1, 1]!r} {K[1, 2]!r}; 0 0 1]"
+    ndisp = max(16, 16 * math.ceil(max_disparity / 16))
+    return (
+        f"cam0={cam}\ncam1={cam}\ndoffs=0\nbaseline={stereo['baseline_m'] * 1000.0!r}\n"
+        f"width={stereo['width']}\nheight={stereo['height']}\nndisp={ndisp}\n"
+    )
+
+
+def _check_stereo(ds: Dataset) -> None:
+    if "stereo" not in ds.manifest:
+        raise SynthgenError(
+            f"--format stereo exports a rig's stereo pair (synthgen render --rig FILE --stereo A B); {ds.root} has none"
+        )
+
+
+def _export_stereo(ds: Dataset, out: Path, fmt: str, depth_format: str, progress: bool) -> dict[str, Any]:
+    """left/<key>.png, right/<key>.png, disparity/<key>.pfm (or KITTI's 16-bit PNG), calib.txt (Middlebury)
+    and calibration.json (the pair, K, baseline and each sample's rectified left pose)."""
+    poses: dict[str, Any] = {}
+    top = 0.0
+    with tqdm(total=len(ds), desc="export", unit="sample", disable=not progress) as bar:
+        for shard in ds.shard_paths:
+            for key, members in iter_shard_members(shard):
+                bar.update()
+                meta = json.loads(members["json"])
+                (out / "left" / f"{key}.png").write_bytes(members["stereo.left.png"])
+                (out / "right" / f"{key}.png").write_bytes(members["stereo.right.png"])
+                d = decode_depth_exr(members["stereo.disparity.exr"])
+                top = max(top, float(d.max()))
+                if depth_format == "pfm":
+                    (out / "disparity" / f"{key}.pfm").write_bytes(pfm_bytes(d))
+                else:
+                    png = np.clip(np.round(d * KITTI_DISPARITY_SCALE), 1, 65535).astype(np.uint16)
+                    if not cv2.imwrite(str(out / "disparity" / f"{key}.png"), png):
+                        raise SynthgenError(f"cannot write {out / 'disparity' / f'{key}.png'}")
+                poses[key] = {"T_world_from_left": meta["stereo"]["T_world_from_left"]}
+    stereo = ds.manifest["stereo"]
+    (out / "calib.txt").write_text(middlebury_calib(stereo, top))
+    calibration = {**stereo, "disparity": depth_format, "samples": poses}
+    (out / "calibration.json").write_text(json.dumps(calibration, indent=2, sort_keys=True) + "\n")
+    return {"out": str(out), "format": fmt, "num_samples": len(poses), "skipped_without_photo": 0}
+
+
 # --- the formats ------------------------------------------------------------------------------------------
 
 
@@ -441,6 +502,7 @@ FORMATS: dict[str, Format] = {
     "blearn": Format(False, ("npy",), ("rgb", "depth"), _export_folder_like, photo_only=True),
     "euroc": Format(True, ("exr",), (), _export_euroc, _check_euroc),
     "tum": Format(True, ("png",), (), _export_tum),
+    "stereo": Format(False, ("pfm", "png"), ("left", "right", "disparity"), _export_stereo, _check_stereo),
 }
 
 
@@ -539,7 +601,8 @@ def register(subparsers: Any) -> None:
             "blearn: rgb/00000_rgb.jpg, depth/00000_d.npy, depth/depth_norm_map.txt, poses.txt, "
             "as the paper's published trainer reads them. "
             "euroc (sequences): OUT/seq_000/mav0/{cam0,depth0,imu0,state_groundtruth_estimate0}. "
-            "tum (sequences): OUT/seq_000/{rgb,depth}/, rgb.txt, depth.txt, groundtruth.txt, accelerometer.txt."
+            "tum (sequences): OUT/seq_000/{rgb,depth}/, rgb.txt, depth.txt, groundtruth.txt, accelerometer.txt. "
+            "stereo (a rig's --stereo pair): left/, right/, disparity/<key>.pfm, calib.txt, calibration.json."
         ),
     )
     p.add_argument("dir", metavar="DIR", help="a rendered synthgen dataset")
@@ -548,7 +611,8 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--depth",
         choices=DEPTH_FORMATS,
-        help="depth files: folder exr (default) or npy; blearn npy; euroc exr; tum png (TUM's 16-bit, m x 5000)",
+        help="depth files: folder exr (default) or npy; blearn npy; euroc exr; tum png (TUM's 16-bit, m x 5000); "
+        "stereo's disparity: pfm (default) or png (KITTI's 16-bit, px x 256)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_export)
