@@ -23,8 +23,9 @@ from typing import Any
 from synthgen.dataset.members import MEMBERS, Channel, register
 from synthgen.errors import SynthgenError
 
-# Keys the package's own records take: its sensors', each named as its member's row, and the camera's.
-BUILT_IN = (*(m.name for m in MEMBERS), "camera_effects", "camera")
+# Keys the package's own records take: its sensors', each named as its member's row, the camera's, and a
+# rig's (its other cameras, its stereo pair).
+BUILT_IN = (*(m.name for m in MEMBERS), "camera_effects", "camera", "cameras", "stereo")
 
 
 @functools.cache
