@@ -27,6 +27,7 @@ from synthgen.errors import SynthgenError
 from synthgen.rigid import check_rigid
 
 CHAIN = "T_cn_cnm1"
+RIG_CAMERAS = 16  # cam0 and up to 15 more (TartanAir v2 renders 12 cameras): the members' table has rows for them
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,8 @@ def load_rig(path: str | Path) -> tuple[RigCamera, ...]:
             f"with camera_model, intrinsics, resolution); it has keys {', '.join(map(str, data)) or 'none'}"
         )
     numbers = sorted(int(n[3:]) for n in names)
+    if len(numbers) > RIG_CAMERAS:
+        raise SynthgenError(f"rig file {path} has {len(numbers)} cameras; synthgen renders up to {RIG_CAMERAS}")
     if numbers != list(range(len(numbers))):
         raise SynthgenError(
             f"rig file {path} numbers its cameras {', '.join(f'cam{n}' for n in numbers)}: they must run "

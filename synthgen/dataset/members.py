@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from synthgen.camera.rig import RIG_CAMERAS
 from synthgen.dataset.codec import (
     decode_depth_exr,
     decode_flow_exr,
@@ -458,7 +459,6 @@ MEMBERS: tuple[Channel, ...] = (
 )
 # A rig's other cameras (``--rig``): cam1 .. cam15, each with the camera's own rgb, depth and normal, as
 # ``camN.<suffix>`` (cam0 is the sample's camera, whose members keep their names).
-RIG_CAMERAS = 16  # cam0 and up to 15 more (TartanAir v2 renders 12 cameras)
 RIG_CHANNELS = ("rgb", "depth", "normal")
 
 

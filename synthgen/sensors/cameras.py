@@ -21,7 +21,6 @@ import numpy as np
 
 from synthgen.camera.model import Intrinsics
 from synthgen.camera.rig import RigCamera, load_rig
-from synthgen.dataset.members import RIG_CAMERAS
 from synthgen.errors import SynthgenError
 from synthgen.settings import Group
 
@@ -39,8 +38,6 @@ def rig_cameras(path: str, camera: Intrinsics | None) -> tuple[RigCamera, ...]:
     """The rig file's cameras after cam0, each scaled by the factor that takes the file's cam0 to the job's
     camera (``camera``, None: as calibrated); one line where a camera cannot be imaged at that scale."""
     cameras = load_rig(path)
-    if len(cameras) > RIG_CAMERAS:
-        raise SynthgenError(f"--rig {path} has {len(cameras)} cameras; synthgen renders up to {RIG_CAMERAS}")
     cam0 = cameras[0].calibration
     if camera is None or camera.width == cam0.width:
         return cameras[1:]

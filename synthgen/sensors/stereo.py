@@ -17,7 +17,6 @@ import argparse
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
-import cv2
 import numpy as np
 
 from synthgen.camera.model import NO_DISTORTION, Intrinsics
@@ -54,6 +53,8 @@ class Rectification:
     def of(cls, pair: tuple[str, str], cameras: dict[str, tuple[Intrinsics, np.ndarray]]) -> Rectification:
         """Rectify the pair (``cameras``: each camera's lens and ``T_cam0_from_cam`` by name); one line for a pair
         of two sizes, or one above the other."""
+        import cv2  # OpenCV: only for a job with a stereo pair (the CLI starts without it)
+
         (intr_a, T_a), (intr_b, T_b) = cameras[pair[0]], cameras[pair[1]]
         if (intr_a.width, intr_a.height) != (intr_b.width, intr_b.height):
             raise SynthgenError(
