@@ -106,8 +106,6 @@ def test_rig_is_refused_where_it_makes_no_sense(camchain, tmp_path):
     base = {"mesh": str(DEMO_MESH), "out": str(tmp_path / "o"), "rig": str(camchain)}
     with pytest.raises(SynthgenError, match="a twin's shots are photos of one camera each"):
         make_config({**base, "poses": str(tmp_path / "cameras.json")})
-    with pytest.raises(SynthgenError, match="rig's cameras in sequences are not supported yet"):
-        make_config({**base, "trajectory": "survey", "frames": 3})
     level = tmp_path / "level.yaml"  # cam1 0.3 m to the right of cam0, of cam0's size
     beside = np.eye(4)
     beside[0, 3] = 0.3
@@ -214,3 +212,25 @@ def test_stereo_disparity_is_exact_on_the_rectified_pair(tmp_path):
         assert kitti.dtype == np.uint16 and np.abs(kitti / 256.0 - pfm).max() <= 1 / 512 + 1e-6
         left = cv2.imread(str(tmp_path / "pair" / "left" / f"{s.key}.png"))[:, :, ::-1]
         np.testing.assert_array_equal(left, s.extra["stereo.left"])
+
+
+@pytest.mark.slow
+def test_in_a_sequence_every_camera_moves_with_the_rig(camchain, tmp_path):
+    """A survey flight's frames: cam1 rides on cam0 at its mount, frame by frame, its depth exact where it sees
+    the mesh (0 past it, as a sequence's cam0 has)."""
+    out = tmp_path / "seq"
+    result = run_cli(
+        "render", "--mesh", str(DEMO_MESH), "--rig", str(camchain), "--width", "64", "--trajectory", "survey",
+        "--frames", "3", "--device", "cpu", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert verify(out) == ([], 3)
+    for s in open_dataset(out).iter_samples():
+        cam1 = s.cameras["cam1"]
+        chained = s.T_world_from_cam @ T_CAM0_FROM_CAM1
+        np.testing.assert_allclose(cam1.T_world_from_cam, chained, atol=1e-9)
+        ref = independent_depth(DEMO_MESH, RIG_CAMERA.resized(32), chained)
+        seen, cast = cam1.depth > 0, ~np.isnan(ref)
+        assert seen.mean() > 0.5 and (seen == cast).mean() > 0.99  # the mesh's rim: a pixel may graze it
+        both = seen & cast
+        assert np.median(np.abs(cam1.depth[both] - ref[both])) < 1e-3

@@ -21,6 +21,7 @@ import numpy as np
 
 from synthgen.camera.model import Intrinsics
 from synthgen.camera.rig import RigCamera, load_rig
+from synthgen.camera.visibility import surface_depth
 from synthgen.errors import SynthgenError
 from synthgen.settings import Group
 
@@ -72,16 +73,14 @@ class CamerasConfig(Group):
         )
 
     def check(self, job: JobFacts) -> None:
-        """The rig file read and its cameras scaled, and a job a rig renders (stills, for now); before the output
-        folder is made."""
+        """The rig file read and its cameras scaled, and a job a rig renders (stills and sequences); before the
+        output folder is made."""
         if self.rig is None:
             return
         if not isinstance(self.rig, str):
             raise SynthgenError(f"--rig takes a file, got {self.rig!r}")
         if job.twin:
             raise SynthgenError("--rig: a twin's shots are photos of one camera each; render a rig as stills")
-        if job.sequence:
-            raise SynthgenError("--rig renders stills; a rig's cameras in sequences are not supported yet")
         if job.effects is not None:
             raise SynthgenError("--rig with --camera-effects is not supported yet: render the rig's cameras ideal")
         if not job.rig:
@@ -128,7 +127,8 @@ class RigCameras:
         for camera in self.cameras:
             view = views[camera.name]
             values[f"{camera.name}.rgb.png"] = view.rgb
-            values[f"{camera.name}.depth.exr"] = view.depth
+            # a sequence's frames keep what they see past the mesh, as 0 (its cam0's depth does the same)
+            values[f"{camera.name}.depth.exr"] = view.depth if capture.sequence is None else surface_depth(view.depth)
             if view.normal is not None:
                 values[f"{camera.name}.normal.exr"] = view.normal
             T_world_from_cam = capture.T_local_from_cam @ camera.T_cam0_from_cam

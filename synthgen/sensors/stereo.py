@@ -21,6 +21,7 @@ import numpy as np
 
 from synthgen.camera.model import NO_DISTORTION, Intrinsics
 from synthgen.camera.rig import RigCamera
+from synthgen.camera.visibility import surface_depth
 from synthgen.errors import SynthgenError
 from synthgen.settings import Group
 
@@ -182,8 +183,9 @@ class StereoPair:
     def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
         r = self.rectification
         left, right = capture.frame.views[LEFT], capture.frame.views[RIGHT]
-        depth = left.depth.astype(np.float64)
-        disparity = (r.camera.fx * r.baseline_m / depth).astype(np.float32)  # the sky rule: every pixel has depth
+        depth = surface_depth(left.depth).astype(np.float64)  # a still's: every pixel (the sky rule)
+        d = np.divide(r.camera.fx * r.baseline_m, depth, out=np.zeros_like(depth), where=depth > 0)
+        disparity = d.astype(np.float32)  # 0 where a sequence's frame sees past the mesh
         offset = np.zeros(3) if capture.offset is None else capture.offset
         poses = {}
         for name, T in (("T_world_from_left", r.T_cam0_from_left), ("T_world_from_right", r.T_cam0_from_right)):
