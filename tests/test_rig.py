@@ -234,3 +234,12 @@ def test_in_a_sequence_every_camera_moves_with_the_rig(camchain, tmp_path):
         assert seen.mean() > 0.5 and (seen == cast).mean() > 0.99  # the mesh's rim: a pixel may graze it
         both = seen & cast
         assert np.median(np.abs(cam1.depth[both] - ref[both])) < 1e-3
+    # EuRoC: the rig's cam1 (and its depth) as mav0/cam1, its T_BS the body's (cam0's, without an IMU) to it
+    from synthgen.commands.export import export
+
+    export(out, tmp_path / "euroc", "euroc")
+    mav = tmp_path / "euroc" / "seq_000" / "mav0"
+    sensor = yaml.safe_load((mav / "cam1" / "sensor.yaml").read_text())
+    np.testing.assert_allclose(np.reshape(sensor["T_BS"]["data"], (4, 4)), T_CAM0_FROM_CAM1, atol=1e-12)
+    assert sensor["resolution"] == [32, 24] and sensor["distortion_model"] == "equidistant"
+    assert len(list((mav / "cam1" / "data").glob("*.png"))) == len(list((mav / "depth1" / "data").glob("*.exr"))) == 3

@@ -301,6 +301,11 @@ def _euroc_frame(clip: _Clip, members: dict[str, bytes], meta: dict[str, Any], d
     ns = t_ns(meta["t"])
     (mav / "cam0" / "data" / f"{ns}.png").write_bytes(members["rgb.png"])
     (mav / "depth0" / "data" / f"{ns}.exr").write_bytes(members["depth.exr"])
+    for camera in meta.get("cameras", ()):  # a rig's other cameras: camN and depthN, as EuRoC numbers cameras
+        name, n = camera["name"], camera["name"][3:]
+        for sensor, member, ext in ((f"cam{n}", f"{name}.rgb.png", "png"), (f"depth{n}", f"{name}.depth.exr", "exr")):
+            (mav / sensor / "data").mkdir(parents=True, exist_ok=True)
+            (mav / sensor / "data" / f"{ns}.{ext}").write_bytes(members[member])
 
 
 def _euroc_close(clip: _Clip, ds: Dataset) -> None:
@@ -315,6 +320,14 @@ def _euroc_close(clip: _Clip, ds: Dataset) -> None:
         lines = [f"{row}.{ext}" for row in names]
         (mav / sensor / "data.csv").write_text(_rows(lines, [EUROC_CAM_HEADER]))
         (mav / sensor / "sensor.yaml").write_text(camera_sensor_yaml(comment, T_BS_cam, first, rate))
+    for camera in ds.manifest.get("cameras", ()):  # a rig's other cameras: T_BS = T_body_from_cam0 @ T_cam0_from_camN
+        n = camera["name"][3:]
+        T_BS = T_BS_cam @ np.asarray(camera["T_cam0_from_cam"], dtype=np.float64)
+        for sensor, ext, what in ((f"cam{n}", "png", "RGB"), (f"depth{n}", "exr", "depth")):
+            lines = [f"{row}.{ext}" for row in names]
+            (mav / sensor / "data.csv").write_text(_rows(lines, [EUROC_CAM_HEADER]))
+            comment = f"synthgen rig camera {camera['name']} ({what})"
+            (mav / sensor / "sensor.yaml").write_text(camera_sensor_yaml(comment, T_BS, camera, rate))
     gt = []
     for m in clip.frames:
         T_wi, v = body_state(m, T_ci)
@@ -494,7 +507,8 @@ class Format:
 
 
 def _check_euroc(ds: Dataset) -> None:
-    euroc_lens(ds.manifest["camera"].get("distortion", {"model": "none", "coeffs": []}))
+    for camera in (ds.manifest["camera"], *ds.manifest.get("cameras", ())):
+        euroc_lens(camera.get("distortion", {"model": "none", "coeffs": []}))
 
 
 FORMATS: dict[str, Format] = {
