@@ -60,7 +60,8 @@ def test_each_camera_depth_is_exact_through_its_lens(camchain, tmp_path):
     out = tmp_path / "ds"
     result = run_cli(
         "render", "--mesh", str(DEMO_MESH), "--rig", str(camchain), "--width", "64", "--n", "2",
-        "--altitude", "25", "45", "--outputs", "rgb,depth,normal", "--device", "cpu", "--out", str(out), "--quiet",
+        "--altitude", "25", "45", "--outputs", "rgb,depth,normal", "--radar", "xwr18xx-aop", "--device", "cpu",
+        "--out", str(out), "--quiet",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert verify(out) == ([], 2)
@@ -84,6 +85,22 @@ def test_each_camera_depth_is_exact_through_its_lens(camchain, tmp_path):
             err = np.abs(view.depth.astype(np.float64) - ref)
             print(f"\n{s.key} {view.name}: depth error median {np.median(err) * 1e3:.4f}, max {err.max() * 1e3:.4f} mm")
             assert np.median(err) < 1e-3 and err.max() < 1e-2, view.name
+    # the trainer's --camera cam1: cam1's images, lens and pose
+    from synthgen.train.data import open_source
+
+    raw = open_source(out, "cam1").load(0)
+    first = next(iter(ds.iter_samples())).cameras["cam1"]
+    assert np.array_equal(raw.rgb, first.rgb) and np.array_equal(raw.depth, first.depth)
+    assert raw.camera is not None and raw.camera.distortion.model == "equidistant" and raw.camera.width == 32
+    np.testing.assert_allclose(raw.T_world_from_cam, first.T_world_from_cam)
+    sample0 = next(iter(ds.iter_samples()))  # the radar's returns land where they do through cam0
+    T_cam0_from_radar = np.asarray(sample0.meta["radar"]["T_cam_from_radar"])
+    assert raw.T_cam_from_radar is not None
+    np.testing.assert_allclose(
+        raw.T_world_from_cam @ raw.T_cam_from_radar, sample0.T_world_from_cam @ T_cam0_from_radar, atol=1e-9
+    )
+    with pytest.raises(SynthgenError, match="--camera cam7: the dataset's cameras are cam0, cam1"):
+        open_source(out, "cam7")
     panels = preview_dataset(out, tmp_path / "preview.png", n=2)["panels"]
     assert {"000000000.cameras", "000000001.cameras"} <= set(panels)  # each sample's other cameras, drawn
     from tests.test_view import read_recording  # Rerun's reader of the .rrd
@@ -98,7 +115,7 @@ def test_each_camera_depth_is_exact_through_its_lens(camchain, tmp_path):
     assert rec["/world/cameras/000000000/cam1/image"]["Pinhole:resolution"][0][0] == [32.0, 24.0]
     with tarfile.open(next((out / "shards").glob("*.tar"))) as tar:
         names = tar.getnames()
-    assert names[:7] == [f"000000000.{m}" for m in ("rgb.png", "depth.exr", "normal.exr", "cam1.rgb.png",
+    assert names[:8] == [f"000000000.{m}" for m in ("rgb.png", "depth.exr", "normal.exr", "radar.npy", "cam1.rgb.png",
                                                        "cam1.depth.exr", "cam1.normal.exr", "json")]  # fmt: skip
 
 

@@ -74,6 +74,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="--radar-source stored: the returns of the last N frames of the sample's sequence, accumulated into "
         "its radar frame through the poses (the paper's rig: 3); a sequence dataset only",
     )
+    t.add_argument(
+        "--camera",
+        default="cam0",
+        metavar="NAME",
+        help="a rig's camera to train and validate on (datasets rendered with --rig: cam1, ...; default cam0)",
+    )
     t.set_defaults(func=run_train)
 
     e = subparsers.add_parser("eval", help="evaluate a checkpoint: AbsRel, delta1, RMSE per dataset")
@@ -103,6 +109,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="--radar-source stored: the returns of the last N frames of the sample's sequence, accumulated into "
         "its radar frame through the poses (the paper's rig: 3); a sequence dataset only",
     )
+    e.add_argument("--camera", default="cam0", metavar="NAME", help="a rig's camera to evaluate on (default cam0)")
     e.add_argument(
         "--gt",
         default="dense",
@@ -169,6 +176,7 @@ def _new_run_config(args: argparse.Namespace) -> TrainConfig:
         radar_source=args.radar_source,
         radar_model=args.radar_model,
         radar_frames=args.radar_frames,
+        camera=args.camera,
     )
 
 
@@ -204,7 +212,7 @@ def run_eval(args: argparse.Namespace) -> int:
         for truth in truths
     ]
     device = pick_device(args.device)
-    sources = [open_source(d) for d in args.data]
+    sources = [open_source(d, args.camera) for d in args.data]
     results: dict[str, dict[str, float]] = {}
     by_truth: dict[str, dict[str, dict[str, float]]] = {truth: {} for truth in truths}
     for cfg in cfgs:

@@ -127,9 +127,14 @@ class ShardSource:
     with the rendered depth (0 where invalid) as ground truth; shots without a photo are left out.
     """
 
-    def __init__(self, root: str | Path) -> None:
+    def __init__(self, root: str | Path, camera: str = "cam0") -> None:
         self.samples = SynthgenDataset(root)
         self.name = Path(root).resolve().name
+        # The rig's camera trained on (``--camera``): cam0, the sample's own, or one of a rig's others
+        self.camera = camera
+        rig = ["cam0", *(c["name"] for c in self.samples.dataset.manifest.get("cameras", ()))]
+        if camera not in rig:
+            raise SynthgenError(f"{root}: --camera {camera}: the dataset's cameras are {', '.join(rig)}")
         self.twin = self.samples.dataset.has_photos
         photos = ({"photo.jpg", "photo.png"} & self.samples.members_of(i) for i in range(len(self.samples)))
         self.positions = [i for i, found in enumerate(photos) if found] if self.twin else list(range(len(self.samples)))
@@ -163,10 +168,14 @@ class ShardSource:
         if "radar.npy" not in data:
             raise SynthgenError(f"{self.name}: sample {index} holds no stored radar returns (radar.npy)")
         meta = BY_SUFFIX["json"].decode(data["json"])
-        return BY_SUFFIX["radar.npy"].decode(data["radar.npy"]), np.asarray(meta["T_world_from_cam"], np.float64)
+        # the pose of the camera trained on, which the returns' extrinsics are to (``_load_rig_camera``)
+        pose = next((c for c in meta.get("cameras", ()) if c["name"] == self.camera), meta)["T_world_from_cam"]
+        return BY_SUFFIX["radar.npy"].decode(data["radar.npy"]), np.asarray(pose, np.float64)
 
     def load(self, index: int) -> RawSample:
         sample = self.samples.sample(self.positions[index])
+        if self.camera != "cam0":
+            return self._load_rig_camera(sample)
         height, width = sample.depth.shape
         lens = sample.meta.get("distortion", {"model": "none", "coeffs": []})
         camera = camera_of(width, height, tuple(sample.K.ravel()), Distortion(lens["model"], tuple(lens["coeffs"])))
@@ -185,6 +194,33 @@ class ShardSource:
             T_world_from_cam=sample.T_world_from_cam,
             lidar=sample.lidar,
             T_cam_from_lidar=None if T_lidar is None else np.asarray(T_lidar, np.float64),
+        )
+
+    def _load_rig_camera(self, sample: Any) -> RawSample:
+        """A rig camera's view of the sample: its images, lens and pose, the stored returns and scan in its frame
+        (their mounts on cam0 carried over its own, T_camN_from_sensor = inv(T_cam0_from_camN) T_cam0_from_sensor);
+        the channels only cam0 has (labels, flow) are left out."""
+        view = sample.cameras[self.camera]
+        height, width = view.depth.shape
+        lens = view.meta["distortion"]
+        camera = camera_of(width, height, tuple(view.K.ravel()), Distortion(lens["model"], tuple(lens["coeffs"])))
+        T_camN_from_cam0 = np.linalg.inv(np.asarray(view.meta["T_cam0_from_cam"], np.float64))
+
+        def mounted(key: str, frame: str) -> np.ndarray | None:
+            T = sample.meta.get(key, {}).get(frame)
+            return None if T is None else T_camN_from_cam0 @ np.asarray(T, np.float64)
+
+        return RawSample(
+            rgb=view.rgb,
+            depth=view.depth,
+            normal=view.normal,
+            radar=None,
+            camera=camera,
+            returns=sample.radar,
+            T_cam_from_radar=mounted("radar", "T_cam_from_radar"),
+            T_world_from_cam=view.T_world_from_cam,
+            lidar=sample.lidar,
+            T_cam_from_lidar=mounted("lidar", "T_cam_from_lidar"),
         )
 
 
@@ -284,13 +320,18 @@ def ray_distance_to_planar(distance: np.ndarray, hfov_deg: float = HYPERSIM_HFOV
     return (distance * focal / norm).astype(np.float32)
 
 
-def open_source(path: str | Path) -> Source:
-    """Recognise a dataset directory's layout: synthgen manifest, the paper's folders, or HyperSim."""
+def open_source(path: str | Path, camera: str = "cam0") -> Source:
+    """Recognise a dataset directory's layout: synthgen manifest, the paper's folders, or HyperSim; ``camera``: a
+    synthgen rig's camera to read (cam0: the sample's own)."""
     path = Path(path)
     if not path.is_dir():
         raise SynthgenError(f"dataset directory {path} does not exist")
     if (path / "manifest.json").is_file():
-        return ShardSource(path)
+        return ShardSource(path, camera)
+    if camera != "cam0":
+        raise SynthgenError(
+            f"{path}: --camera {camera} reads a synthgen dataset rendered with --rig; this one has one camera"
+        )
     if (path / "rgb").is_dir() and (path / "depth").is_dir():
         return PaperFolderSource(path)
     if next(path.rglob("*.depth_meters.hdf5"), None) is not None:

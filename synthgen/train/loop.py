@@ -69,6 +69,7 @@ class TrainConfig:
     radar_source: str = "corners"  # radar where a sample has none: corners, simulated, stored
     radar_model: str = DEFAULT_PRESET  # the simulated radar: a preset's name or a YAML file
     radar_frames: int = 1  # --radar-source stored: frames of a sequence accumulated into the current one
+    camera: str = "cam0"  # a rig's camera to train on (--rig datasets); cam0: each sample's own
 
     def validate(self) -> None:
         if not self.data:
@@ -216,8 +217,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
     world = world_from_env()
     spec = ModelSpec(encoder=cfg.encoder, method=cfg.method, max_depth=cfg.max_depth)
     sample_cfg = cfg.sample_config()
-    train_sources = [open_source(d) for d in cfg.data]
-    val_sources = [open_source(d) for d in cfg.val]
+    train_sources = [open_source(d, cfg.camera) for d in cfg.data]
+    val_sources = [open_source(d, cfg.camera) for d in cfg.val]
     out = Path(cfg.out)
     state = read_state(out) if resume else None
     if state is not None and state.world_size != world.size:
