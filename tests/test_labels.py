@@ -85,11 +85,23 @@ def test_points_vote_by_majority_and_strays_do_not_flip_a_face(site):
 def test_labels_are_the_faces_of_the_depth_through_a_distorted_lens(site, tmp_path):
     """Random classes per triangle (a .npy in the mesh's order): every pixel's label is the class of the triangle
     an independent cast through OpenCV's undistortion hits, but where the pixel centre lies on an edge between two
-    triangles; the depth there is that triangle's."""
+    triangles; the depth there is that triangle's. A rig's cam1 (another lens, its own pose) is held to the same."""
     out = tmp_path / "npy"
+    # a rig: the radial-tangential cam0 and an equidistant cam1 0.4 m to its right, turned 10 deg, at half its size
+    mount = np.eye(4)
+    mount[:3, :3] = cv2.Rodrigues(np.array([0.0, np.radians(10.0), 0.0]))[0]
+    mount[0, 3] = 0.4
+    lens0 = {"distortion_model": "radtan", "distortion_coeffs": RADTAN["coeffs"]}
+    lens1 = {"distortion_model": "equidistant", "distortion_coeffs": [-0.01, 0.02, 0.0, 0.0]}
+    pinhole = {"camera_model": "pinhole"}
+    chain = {
+        "cam0": {**pinhole, "intrinsics": [133.5, 133.5, 79.5, 59.5], "resolution": [160, 120], **lens0},
+        "cam1": {**pinhole, "intrinsics": [60.0, 60.0, 39.5, 29.5], "resolution": [80, 60], **lens1,
+                 "T_cn_cnm1": np.linalg.inv(mount).tolist()},
+    }  # fmt: skip
+    (tmp_path / "rig.json").write_text(json.dumps(chain))
     r = run_cli(
-        "render", "--mesh", str(site["mesh"]), "--n", "3", "--width", "160", "--height", "120", "--seed", "4",
-        "--distortion-model", "radtan", "--distortion", *map(str, RADTAN["coeffs"]),
+        "render", "--mesh", str(site["mesh"]), "--n", "3", "--rig", str(tmp_path / "rig.json"), "--seed", "4",
         "--labels", str(site["faces"]), "--out", str(out), "--altitude", "8", "30",
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
@@ -110,6 +122,12 @@ def test_labels_are_the_faces_of_the_depth_through_a_distorted_lens(site, tmp_pa
         assert np.abs(s.depth[seen] - depth[seen]).max() < 1e-3
         assert s.meta["labels"]["labelled_fraction"] == pytest.approx(float((s.labels > 0).mean()), abs=1e-6)
         assert set(s.meta["labels"]["classes"]) == set(np.unique(s.labels[s.labels > 0]).tolist())
+        (cam1,) = s.meta["cameras"]  # the rig's cam1: its labels through its own lens, from its own pose
+        face, depth, edge = reference_faces(site["mesh"], cam1)
+        expect = np.where(face >= 0, classes[np.maximum(face, 0)], 0)
+        differ = s.extra["cam1.labels"] != expect
+        assert s.extra["cam1.labels"].shape == (60, 80) and differ.mean() < 0.004, differ.mean()
+        assert (edge[differ] < 1e-3).all()
 
 
 @pytest.mark.slow

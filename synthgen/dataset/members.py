@@ -457,9 +457,12 @@ MEMBERS: tuple[Channel, ...] = (
         feature={"dtype": "json"},
     ),
 )
-# A rig's other cameras (``--rig``): cam1 .. cam15, each with the camera's own rgb, depth and normal, as
+# A rig's other cameras (``--rig``): cam1 .. cam15, each with the camera's own rgb, depth, normal and labels, as
 # ``camN.<suffix>`` (cam0 is the sample's camera, whose members keep their names).
-RIG_CHANNELS = ("rgb", "depth", "normal")
+RIG_CHANNELS = ("rgb", "depth", "normal", "labels", "instances")
+
+
+ASKED_WITH = {"normal": " --outputs rgb,depth,normal", "labels": " --labels FILE", "instances": " --labels FOOTPRINTS"}
 
 
 def _rig_row(n: int, base: Channel) -> Channel:
@@ -469,7 +472,7 @@ def _rig_row(n: int, base: Channel) -> Channel:
         suffix=f"cam{n}.{base.suffix}",
         required=False,
         about=f"the rig's camera cam{n}: {base.about}",
-        asked_by="--rig FILE" + (" --outputs rgb,depth,normal" if base.name == "normal" else ""),
+        asked_by="--rig FILE" + ASKED_WITH.get(base.name, ""),
         output=None,
         note=None,
         note_key=None,

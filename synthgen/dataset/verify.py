@@ -32,6 +32,15 @@ def _camera_rays(camera: dict) -> np.ndarray:
     return _rays(camera["width"], camera["height"], K, d["model"], tuple(d["coeffs"]))
 
 
+def _rig_promised(channel: str, config: dict[str, Any]) -> bool:
+    """Whether every sample of a rig has a camera's ``channel``: its rgb and depth, its normals and labels where
+    the job asks for them (instances only where a source has them)."""
+    asked = (channel == "normal" and "normal" in config.get("outputs", ())) or (
+        channel == "labels" and bool(config.get("labels"))
+    )
+    return channel in ("rgb", "depth") or asked
+
+
 def verify(root: str | Path) -> tuple[list[str], int]:
     """Return (problems, samples checked); an unreadable manifest raises SynthgenError."""
     root = Path(root)
@@ -55,8 +64,7 @@ def verify(root: str | Path) -> tuple[list[str], int]:
     promised += [
         m.suffix
         for m in rows()
-        if m.camera in rig
-        and (m.suffix.endswith(("rgb.png", "depth.exr")) or "normal" in config.get("outputs", ()))
+        if (m.camera in rig and _rig_promised(m.name.split(".", 1)[1], config))
         or (m.camera == "stereo" and "stereo" in manifest)
     ]
     found: dict[int, tuple[dict[str, Any], set[str]]] = {}

@@ -791,10 +791,17 @@ class SimulatedLabels:
         face = capture.frame.face
         if face is None:
             raise RuntimeError("labels need the render's face AOV (SceneSpec.faces)")
-        labels, instances = self._table().images(face)
+        table = self._table()
+        labels, instances = table.images(face)
         values: dict[str, Any] = {"labels.png": labels}
         if instances is not None:
             values["instances.png"] = instances
+        for name, view in capture.frame.views.items():  # a rig's other cameras (cam1 ..), each through its faces
+            if re.fullmatch(r"cam\d+", name) and view.face is not None:
+                view_labels, view_instances = table.images(view.face)
+                values[f"{name}.labels.png"] = view_labels
+                if view_instances is not None:
+                    values[f"{name}.instances.png"] = view_instances
         entry = {
             "labelled_fraction": round(float((labels > 0).mean()), 6),
             "classes": [int(c) for c in np.unique(labels) if c > 0],
