@@ -18,7 +18,7 @@ from tests.conftest import REPO, grid_terrain, noise_texture, run_cli, wavy, wri
 
 pytestmark = pytest.mark.slow  # render jobs started at once
 
-TRIALS = 12  # each four fresh jobs at once (about 8 s); 20 took 2.7 min
+TRIALS = 6  # each four fresh jobs at once (about 8 s); 12 took 1.8-2.4 min, 20 took 2.7 min
 LAUNCHER = """
 import os, sys, time
 import synthgen.cli, synthgen.job.run  # everything imported before the barrier

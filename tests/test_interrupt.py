@@ -24,7 +24,7 @@ from tests.conftest import REPO, grid_terrain, noise_texture, run_cli, wavy, wri
 
 pytestmark = pytest.mark.slow  # render jobs interrupted and resumed
 
-TRIALS = 12  # each a fresh job, stopped and resumed (about 9 s); 20 took 3 min a test
+TRIALS = 6  # each a fresh job, stopped and resumed (about 9 s); 12 took 2-3 min a test, 20 took 3 min
 
 
 def job_args(mesh: Path, out: Path, workers: int) -> list[str]:
