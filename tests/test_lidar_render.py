@@ -223,13 +223,14 @@ def test_noisy_scans_are_the_same_whatever_the_workers(tmp_path):
     for name in ["manifest.json", "shards/shard-000000.tar", "shards/shard-000001.tar"]:
         assert (one / name).read_bytes() == (two / name).read_bytes(), name
     s = next(open_dataset(one).iter_samples())
+    points = s.lidar[:: max(1, len(s.lidar) // 4000)]  # 4,000 of the scan's points: the noise's spread to 2 %
     exact = exact_ranges(
         trimesh.load(str(DEMO_MESH), force="mesh", process=False),
         open_dataset(one).manifest["lidar"]["model"],
         s.T_world_from_cam @ np.asarray(s.meta["lidar"]["T_cam_from_lidar"]),
-        s.lidar,
+        points,
     )
-    err = s.lidar[:, 3] - exact
+    err = points[:, 3] - exact
     assert 0.02 < np.std(err) < 0.04  # the preset's 3 cm
 
 

@@ -21,7 +21,6 @@ import numpy as np
 
 from synthgen.camera.model import Intrinsics
 from synthgen.camera.rig import RigCamera, load_rig
-from synthgen.camera.visibility import surface_depth
 from synthgen.errors import SynthgenError
 from synthgen.settings import Group
 
@@ -120,6 +119,8 @@ class RigCameras:
     def members(self, capture: Capture) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         """``camN.rgb.png``, ``camN.depth.exr`` (and ``camN.normal.exr``) of each view, and the JSON's entry: each
         camera's lens, size and pose in the mesh's own (world) coordinates."""
+        from synthgen.camera.visibility import surface_depth  # the ray caster's module: not at the CLI's start
+
         views = capture.frame.views
         offset = np.zeros(3) if capture.offset is None else capture.offset
         values: dict[str, Any] = {}

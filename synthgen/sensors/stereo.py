@@ -21,7 +21,6 @@ import numpy as np
 
 from synthgen.camera.model import NO_DISTORTION, Intrinsics
 from synthgen.camera.rig import RigCamera
-from synthgen.camera.visibility import surface_depth
 from synthgen.errors import SynthgenError
 from synthgen.settings import Group
 
@@ -181,6 +180,8 @@ class StereoPair:
         return self.rectification.as_dict()
 
     def members(self, capture: Capture) -> tuple[dict[str, Any], dict[str, Any]]:
+        from synthgen.camera.visibility import surface_depth  # the ray caster's module: not at the CLI's start
+
         r = self.rectification
         left, right = capture.frame.views[LEFT], capture.frame.views[RIGHT]
         depth = surface_depth(left.depth).astype(np.float64)  # a still's: every pixel (the sky rule)
