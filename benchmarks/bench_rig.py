@@ -1,11 +1,11 @@
 """Seconds per frame of a rig of N cameras (``--rig``): one scene, its cameras rendered in turn.
 
 Rigs of 1, 2 and 3 cameras of the same lens and size (the paper's fisheye rig binned to 640 x 480, a custom OSL
-camera each; cam1 0.25 m to the right, cam2 0.25 m to the left and turned down 10 deg), each its own warm Blender
-session on the demo terrain, taking turns frame by frame so that a machine shared with other jobs slows them
+camera each, or with ``--pinhole`` its K without distortion, Blender's own camera; cam1 0.25 m to the right,
+cam2 0.25 m to the left and turned down 10 deg), each its own warm Blender session on the demo terrain, taking turns frame by frame so that a machine shared with other jobs slows them
 alike. Each frame is timed from submit to every view decoded (planar depth and normals off); the median and the
 fastest frame are reported, and the ratio to one camera, which the issue expects near N.
-Prints a table; run: python benchmarks/bench_rig.py [--frames 20]
+Prints a table; run: python benchmarks/bench_rig.py [--frames 20] [--pinhole]
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from synthgen.sensors.rig import Rejections
 
 DEMO = Path(__file__).resolve().parents[1] / "meshes" / "demo_terrain.obj"
 FISHEYE = Distortion("equidistant", (-0.12935, 0.06833, -0.09959, 0.04718))
-LENS = CameraCalibration(1280, 960, 1200.43, 1201.83, 634.10, 432.22, "rig", FISHEYE).resized(640, 480)
+LENS = CameraCalibration(1280, 960, 1200.43, 1201.83, 634.10, 432.22, "rig", distortion=FISHEYE).resized(640, 480)
 
 
 def mount(x_m: float, pitch_deg: float) -> np.ndarray:
@@ -44,28 +44,32 @@ def mount(x_m: float, pitch_deg: float) -> np.ndarray:
     return T
 
 
-OTHERS = (RigCamera("cam1", LENS, mount(0.25, 0.0)), RigCamera("cam2", LENS, mount(-0.25, -10.0)))
+PINHOLE = CameraCalibration(1280, 960, 1200.43, 1201.83, 634.10, 432.22, "rig").resized(640, 480)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--pinhole", action="store_true", help="pinhole cameras (Blender's own) instead of the fisheye")
     args = ap.parse_args()
+    lens = PINHOLE if args.pinhole else LENS
+    others = (RigCamera("cam1", lens, mount(0.25, 0.0)), RigCamera("cam2", lens, mount(-0.25, -10.0)))
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
-        f"{os.getloadavg()[0]:.1f}; demo mesh {DEMO.name}, 640x480 equidistant per camera, baked shading, 1 spp, "
+        f"{os.getloadavg()[0]:.1f}; demo mesh {DEMO.name}, 640x480 {'pinhole' if args.pinhole else 'equidistant'} "
+        "per camera, baked shading, 1 spp, "
         f"Cycles on the CPU, {args.frames} frames per rig"
     )
     mesh = load_mesh(DEMO)
     with tempfile.TemporaryDirectory() as tmp, ExitStack() as stack:
-        config = RenderConfig.of(mesh=str(DEMO), n=args.frames, out=str(Path(tmp) / "unused"), **LENS.settings())
+        config = RenderConfig.of(mesh=str(DEMO), n=args.frames, out=str(Path(tmp) / "unused"), **lens.settings())
         config = config.resolved()
         # cam0's poses (the same for every rig); the cameras beside it see the terrain at these altitudes
         search = PoseSearch.for_mesh(config.replace(altitude=(20.0, 50.0), tilt=10.0), mesh)
         poses = [search.find(i, 0, Rejections()) for i in range(args.frames + 1)]
         runs = {}
         for n in range(3):
-            spec = scene_spec(config, mesh, cameras=OTHERS[:n])
+            spec = scene_spec(config, mesh, cameras=others[:n])
             session = stack.enter_context(BlenderSession(spec, Path(tmp) / f"log{n}.txt"))
             session.submit(poses[0])  # the first frame builds the BVH and compiles the shaders: not counted
             session.receive()
