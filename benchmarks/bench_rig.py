@@ -3,8 +3,9 @@
 Rigs of 1, 2 and 3 cameras of the same lens and size (the paper's fisheye rig binned to 640 x 480, a custom OSL
 camera each, or with ``--pinhole`` its K without distortion, Blender's own camera; cam1 0.25 m to the right,
 cam2 0.25 m to the left and turned down 10 deg), each its own warm Blender session on the demo terrain, taking
-turns frame by frame so that a machine shared with other jobs slows them alike. Each frame is timed from submit to every view decoded (planar depth and normals off); the median and the
-fastest frame are reported, and the ratio to one camera, which the issue expects near N.
+turns frame by frame so that a machine shared with other jobs slows them alike. Each frame is timed from submit
+to every view decoded (planar depth; normals off); the median and the fastest frame are reported, and the ratio
+to one camera, which the issue expects near N.
 Prints a table; run: python benchmarks/bench_rig.py [--frames 20] [--pinhole]
 """
 
