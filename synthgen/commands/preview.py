@@ -380,7 +380,7 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
         ax.set_yticks([])
 
 
-RIG_MEMBER = re.compile(r"cam\d+\..+")
+RIG_MEMBER = re.compile(r"(cam\d+|stereo)\..+")  # a rig's other cameras and its stereo pair
 
 
 def rig_strip(sample: Sample) -> tuple[np.ndarray, list[tuple[float, str]]] | None:
