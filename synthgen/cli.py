@@ -187,6 +187,12 @@ def _add_render(sub: Any) -> None:
     )
     p.add_argument("--samples", type=int, metavar="SPP", help="Cycles samples per pixel (1)")
     p.add_argument("--shading", choices=["baked", "lit"], help="baked: texture as emission (default); lit: sun")
+    p.add_argument(
+        "--renderer",
+        choices=["cycles", "host"],
+        help="cycles (default); host: baked shading of OBJ and PLY meshes cast by Embree on the host, no Blender "
+        "(docs/rendering.md)",
+    )
     p.add_argument("--sun-elevation", type=float, metavar="DEG", help="lit shading: sun elevation (random)")
     p.add_argument("--sun-azimuth", type=float, metavar="DEG", help="lit shading: sun azimuth (random)")
     p.add_argument(

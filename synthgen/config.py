@@ -35,6 +35,7 @@ DEFAULT_SIZE = (640, 480)
 SEARCH_SETTINGS = ("altitude", "tilt", "yaw", "max_attempts", "precheck")
 
 SHADINGS = ("baked", "lit")
+RENDERERS = ("cycles", "host")
 DEVICES = ("cpu", "gpu", "auto", "optix", "cuda")  # optix / cuda: that GPU backend only
 UP_AXES = ("z", "y")
 OUTPUTS = ("rgb", "depth", "normal", "flow")  # what a sample may hold, in this order; rgb and depth always
@@ -69,10 +70,11 @@ class CameraConfig(Group):
 
 @dataclass(frozen=True)
 class RenderingConfig(Group):
-    """How Cycles renders: samples, shading, the sun, the device."""
+    """What renders (Cycles, or the host for baked meshes) and how: samples, shading, the sun, the device."""
 
     samples: int = 1
     shading: str = "baked"
+    renderer: str = "cycles"  # cycles | host (synthgen.render.host: baked OBJ and PLY meshes, one sample a pixel)
     sun_elevation: float | None = None  # degrees; None draws one per sample (lit shading only)
     sun_azimuth: float | None = None
     device: str = "auto"
@@ -274,6 +276,7 @@ class RenderConfig(Group):
             raise SynthgenError(f"--samples must be at least 1, got {self.render.samples}")
         if self.render.shading not in SHADINGS:
             raise SynthgenError(f"--shading must be one of {', '.join(SHADINGS)}, got {self.render.shading!r}")
+        self._validate_renderer()
         if self.render.device not in DEVICES:
             raise SynthgenError(f"--device must be one of {', '.join(DEVICES)}, got {self.render.device!r}")
         if self.output.shard_size < 1:
@@ -303,6 +306,32 @@ class RenderConfig(Group):
             twin=bool(self.twin.poses),
             rig=rig_cameras(rig, camera) if isinstance(rig, str) else (),
         )
+
+    def _validate_renderer(self) -> None:
+        """The host renderer makes baked shading's pixels of OBJ and PLY meshes; the rest stays Cycles'."""
+        renderer = self.render.renderer
+        if renderer not in RENDERERS:
+            raise SynthgenError(f"--renderer must be one of {', '.join(RENDERERS)}, got {renderer!r}")
+        if renderer == "cycles":
+            return
+        from synthgen.mesh.surface import HOST_FORMATS
+
+        effects = effects_of(self)
+        why = (
+            "lit shading (it renders --shading baked)"
+            if self.render.shading != "baked"
+            else f"{self.render.samples} samples a pixel (it casts one ray through each pixel centre)"
+            if self.render.samples != 1
+            else f"a {Path(self.mesh).suffix or 'suffix-less'} mesh (it reads {', '.join(HOST_FORMATS)})"
+            if Path(self.mesh).suffix.lower() not in HOST_FORMATS
+            else "--labels (their polygon ids come from Blender's import)"
+            if self.sensors.labels.sources
+            else "a rolling shutter"
+            if effects is not None and effects.readout_time_s is not None
+            else None
+        )
+        if why is not None:
+            raise SynthgenError(f"--renderer host does not render {why}: use --renderer cycles")
 
     def _validate_blur(self) -> None:
         max_blur = self.search.max_blur
@@ -493,6 +522,8 @@ class RenderConfig(Group):
         dropped = ["out", "device", "mesh"]
         if self.camera.distortion_model == "none":
             dropped += ["distortion_model", "distortion"]
+        if self.render.renderer == "cycles":  # the default: datasets made before the host renderer keep their records
+            dropped.append("renderer")
         if resolved.output.outputs == DEFAULT_OUTPUTS:
             dropped.append("outputs")
         for key in dropped:

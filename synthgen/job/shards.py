@@ -46,6 +46,15 @@ def scene_spec(config: RenderConfig, mesh: Mesh, faces: bool = False, cameras: t
     )
 
 
+def session_of(config: RenderConfig, spec: SceneSpec, log_path: Path, blender: str | None) -> BlenderSession:
+    """The job's renderer: a Blender process (Cycles), or the host's own (``--renderer host``)."""
+    if config.render.renderer == "host":
+        from synthgen.render.host import HostSession
+
+        return HostSession(spec)  # type: ignore[return-value]  # the session's part, without a process
+    return BlenderSession(spec, log_path, blender)
+
+
 def render_shards(
     config: RenderConfig,
     shards: Iterable[int],
@@ -117,7 +126,7 @@ def render_shards(
         # fed: Blender renders the next frame meanwhile instead of waiting for the host.
         with (
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-writer") as pool,
-            BlenderSession(spec, writer.state_dir / "logs" / log_name, blender) as session,
+            session_of(config, spec, writer.state_dir / "logs" / log_name, blender) as session,
         ):
             warn_all(session.info.get("warnings", []))
             rig.check_session(session.info)

@@ -1,0 +1,78 @@
+"""How close the host renderer's pixels are to Cycles', and both depths to an exact cast: the figures behind
+docs/rendering.md's "The host renderer".
+
+The cases of tests/test_host_render.py (the demo site through a pinhole, a radtan and an equidistant lens; a
+four-material OBJ; a vertex-coloured PLY), each rendered by Cycles and by the host from the same poses at
+320 x 240 with normals. Per case: the share of RGB pixels within 2 codes (and within 0), the largest
+difference, the normals' 99th percentile angle, and the depth of each renderer against trimesh's exact float64
+cast through OpenCV's rays (every 2nd pixel; median and 99.5th percentile, mm).
+
+    python benchmarks/host_equivalence.py [--n 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from synthgen.dataset.reader import open_dataset  # noqa: E402
+from tests.conftest import grid_terrain, reference_depth, run_cli, wavy, write_ply  # noqa: E402
+from tests.test_host_render import CASES, DEMO, angle_deg, multi_material_obj  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=4)
+    args = ap.parse_args()
+    print("| case | RGB within 2 codes | equal | largest | normals p99 | depth vs exact, host | Cycles |")
+    print("|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for case, (which, flags) in CASES.items():
+            root = Path(tmp) / case.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "")
+            root.mkdir()
+            if which == "multi":
+                mesh, _ = multi_material_obj(root)
+            elif which == "ply":
+                v, f = grid_terrain(80.0, 33, wavy)
+                colours = np.random.default_rng(5).integers(0, 256, (len(v), 3), dtype=np.uint8)
+                mesh = write_ply(root / "c.ply", v, f, colours)
+            else:
+                mesh = DEMO
+            got = {}
+            for renderer in ("cycles", "host"):
+                cmd = ["render", "--mesh", str(mesh), "--n", str(args.n), "--width", "320", "--height", "240"]
+                cmd += ["--out", str(root / renderer), "--outputs", "rgb,depth,normal", "--renderer", renderer]
+                result = run_cli(*cmd, *flags)
+                if result.returncode:
+                    raise SystemExit(result.stderr)
+                got[renderer] = sorted(open_dataset(root / renderer).iter_samples(), key=lambda s: s.key)
+            diffs, angles, host_err, cycles_err = [], [], [], []
+            for c, h in zip(got["cycles"], got["host"]):
+                diffs.append(np.abs(c.rgb.astype(int) - h.rgb.astype(int)).max(axis=-1).ravel())
+                both = (c.depth > 0) & (h.depth > 0)
+                angles.append(angle_deg(c.normal[both], h.normal[both]))
+                size = (c.meta["width"], c.meta["height"])
+                dist = c.meta.get("distortion")
+                ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, distortion=dist, step=2)
+                seen = np.isfinite(ref) & both[::2, ::2]
+                host_err.append(np.abs(h.depth[::2, ::2][seen] - ref[seen]))
+                cycles_err.append(np.abs(c.depth[::2, ::2][seen] - ref[seen]))
+            d, a = np.concatenate(diffs), np.concatenate(angles)
+            he, ce = np.concatenate(host_err) * 1e3, np.concatenate(cycles_err) * 1e3
+            print(
+                f"| {case} | {100 * (d <= 2).mean():.3f} % | {100 * (d == 0).mean():.2f} % | {d.max()} | "
+                f"{np.percentile(a, 99):.4f} deg | {np.median(he):.4f} / {np.percentile(he, 99.5):.4f} mm | "
+                f"{np.median(ce):.4f} / {np.percentile(ce, 99.5):.4f} mm |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()

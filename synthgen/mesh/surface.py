@@ -1,0 +1,189 @@
+"""What a mesh looks like under baked shading, read on the host: each triangle's corners, UVs and material, each
+material's texture or colour, and the vertex colours, for the host renderer (``synthgen.render.host``).
+
+The look is read as Blender's importers and synthgen's baked materials make it (``synthgen.blender.worker``):
+
+- OBJ + MTL: a material's ``map_Kd`` image is its colour, else its ``Kd`` (linear, as Blender's importer puts it
+  into Base Color), else Blender's default grey 0.8; a ``map_Kd`` image that cannot be read shows neutral grey
+  0.5 (the worker's ``GREY``), with a warning. Corners without a ``vt`` have UV (0, 0), as in Blender.
+- PLY: its vertex colours (8-bit sRGB, turned linear per vertex as Blender's importer does), else grey 0.8.
+
+Coordinates are the file's, turned by ``local_from_file`` (the matrix that takes what Blender imports to the
+job's local frame, ``SceneSpec.local_from_file``), in float64.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from synthgen.errors import SynthgenError
+from synthgen.mesh import obj
+from synthgen.mesh.objfast import _lines
+from synthgen.mesh.texels import _chunk, _material, _ObjFaces
+
+DEFAULT_LINEAR = (0.8, 0.8, 0.8)  # a Principled BSDF's Base Color when nothing sets it
+MISSING_LINEAR = (0.5, 0.5, 0.5)  # a texture Blender could not load (the worker's GREY)
+HOST_FORMATS = (".obj", ".ply")  # what the host renderer reads (glTF, FBX and .blend: Cycles)
+
+
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """The sRGB transfer function's inverse (IEC 61966-2-1), on values in 0..1, in the input's float type."""
+    v = np.asarray(v)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(v.dtype)
+
+
+@dataclass(frozen=True)
+class Material:
+    """One material's colour: a texture (where its texels sit in ``Surface.texels``), else a colour."""
+
+    name: str
+    texture: tuple[int, int, int] | None = None  # (first texel, width, height) in ``Surface.texels``
+    colour_linear: tuple[float, float, float] = DEFAULT_LINEAR
+
+
+@dataclass(frozen=True)
+class Surface:
+    """Triangles in the local frame with what colours them."""
+
+    vertices: np.ndarray  # (V, 3) float64, local frame
+    faces: np.ndarray  # (F, 3) int64 into ``vertices``
+    uv: np.ndarray  # (F, 3, 2) float32 (0 where a corner has none)
+    material: np.ndarray  # (F,) int64, index into ``materials``
+    materials: tuple[Material, ...]
+    # Every texture's 8-bit sRGB texels, one image after another, each with its rows from the top as files
+    # store them: (P, 3) uint8
+    texels: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.uint8))
+    vertex_colour_linear: np.ndarray | None = None  # (F, 3, 3) float32 per corner; only where no material colours
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def triangles(self) -> int:
+        return len(self.faces)
+
+
+def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    M = np.asarray(matrix, dtype=np.float64)
+    return points @ M[:3, :3].T + M[:3, 3]
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an 8-bit image from its header; a deeper one is refused (Cycles would read it as linear
+    float, which the host renderer does not reproduce)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        if im.mode.startswith("I") or im.mode == "F":
+            raise SynthgenError(
+                f"texture {path} is a {im.mode} image: --renderer host reads 8-bit textures (render it with cycles)"
+            )
+        return int(im.size[0]), int(im.size[1])
+
+
+def _read_into(path: Path, out: np.ndarray) -> None:
+    """An image's RGB bytes into ``out`` (width x height rows of 3)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        out[:] = np.asarray(im.convert("RGB"), dtype=np.uint8).reshape(-1, 3)
+
+
+def _mtl_colours(mats: obj.ObjMaterials) -> dict[str, tuple[float, float, float]]:
+    """Each material's ``Kd`` (the last one given), as Blender's importer reads it."""
+    out: dict[str, tuple[float, float, float]] = {}
+    for lib in mats.libraries:
+        for line in lib.lines:
+            parts = line.text.split()
+            if line.material is not None and len(parts) >= 4 and parts[0] == "Kd":
+                try:
+                    out[line.material] = (float(parts[1]), float(parts[2]), float(parts[3]))
+                except ValueError:
+                    continue
+    return out
+
+
+def obj_surface(path: Path, local_from_file: np.ndarray) -> Surface:
+    """An OBJ's look (see the module's docstring)."""
+    acc = _ObjFaces([], [], [], [], [], {})
+    material = _material(acc, b"usemtl ")  # faces before any usemtl: the unnamed material
+    for lines in _lines(path):
+        material = _chunk(acc, lines, material)
+    positions = np.concatenate(acc.positions) if acc.positions else np.zeros((0, 3))
+    texcoords = np.concatenate(acc.texcoords) if acc.texcoords else np.zeros((0, 2))
+    v_idx = np.concatenate(acc.v_idx) if acc.v_idx else np.zeros((0, 3), np.int64)
+    t_idx = np.concatenate(acc.t_idx) if acc.t_idx else np.zeros((0, 3), np.int64)
+    mtl = np.concatenate(acc.mtl_idx) if acc.mtl_idx else np.zeros(0, np.int64)
+    ok = (v_idx >= 0).all(axis=1) & (v_idx < len(positions)).all(axis=1)
+    v_idx, t_idx, mtl = v_idx[ok], t_idx[ok], mtl[ok]
+    vertices = _apply(local_from_file, positions)
+    uv = np.zeros((len(t_idx), 3, 2), dtype=np.float32)
+    has = (t_idx >= 0) & (t_idx < len(texcoords))
+    if len(texcoords):
+        uv[has] = texcoords[t_idx[has]]
+    scanned = obj.scan_obj(path)
+    textures = {t.material: t for t in scanned.textures if t.key.lower() == "map_kd"}
+    colours = _mtl_colours(scanned)
+    notes: list[str] = []
+    materials: list[Material] = []
+    found: list[tuple[int, Path, int, int]] = []  # (material, image, width, height)
+    for name, k in sorted(acc.materials.items(), key=lambda kv: kv[1]):
+        ref = textures.get(name)
+        size = None
+        if ref is not None and ref.path is not None:
+            try:
+                size = _image_size(ref.path)
+            except (OSError, ValueError) as exc:
+                notes.append(f"material {name!r}: texture {ref.raw!r} could not be loaded ({exc}); shown neutral grey")
+        elif ref is not None:
+            notes.append(f"material {name!r}: texture {ref.raw!r} could not be loaded (not found); shown neutral grey")
+        if ref is None:
+            materials.append(Material(name, None, colours.get(name, DEFAULT_LINEAR)))
+        elif size is None:
+            materials.append(Material(name, None, MISSING_LINEAR))
+        else:
+            assert ref.path is not None
+            found.append((k, ref.path, *size))
+            materials.append(Material(name))
+    texels = np.empty((sum(w * h for *_, w, h in found), 3), dtype=np.uint8)  # one buffer: no copy at its peak
+    at = 0
+    for k, image, w, h in found:
+        _read_into(image, texels[at : at + w * h])
+        materials[k] = Material(materials[k].name, (at, w, h))
+        at += w * h
+    return Surface(vertices, v_idx, uv, mtl, tuple(materials), texels, None, notes)
+
+
+def ply_surface(path: Path, local_from_file: np.ndarray) -> Surface:
+    """A PLY's look: its vertex colours (sRGB bytes, linear per vertex), else grey."""
+    import trimesh
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        loaded = trimesh.load(str(path), process=False, force="mesh", skip_materials=True)  # colours, not UVs
+    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    visual = getattr(loaded, "visual", None)
+    colours = getattr(visual, "vertex_colors", None)
+    corner = None
+    if getattr(visual, "kind", None) == "vertex" and colours is not None and len(colours) == len(vertices):
+        linear = srgb_to_linear(np.asarray(colours, dtype=np.float32)[:, :3] / np.float32(255.0))
+        corner = linear[faces]
+    material = np.zeros(len(faces), dtype=np.int64)
+    uv = np.zeros((len(faces), 3, 2), dtype=np.float32)
+    local = _apply(local_from_file, vertices)
+    return Surface(local, faces, uv, material, (Material("ply"),), vertex_colour_linear=corner)
+
+
+def load_surface(path: str | Path, local_from_file: np.ndarray) -> Surface:
+    """The look of the mesh file Blender would import (``SceneSpec.mesh``), in the local frame."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in HOST_FORMATS:
+        raise SynthgenError(
+            f"--renderer host reads {' and '.join(s[1:].upper() for s in HOST_FORMATS)} meshes, not {p.name}: "
+            "render it with --renderer cycles"
+        )
+    return obj_surface(p, local_from_file) if suffix == ".obj" else ply_surface(p, local_from_file)

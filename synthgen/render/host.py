@@ -1,0 +1,286 @@
+"""The host renderer (``--renderer host``): baked shading's pixels without Blender, by casting the camera's rays
+with Embree on the host.
+
+Baked shading is one texture lookup at the first hit through each pixel centre (the worker's emission
+material, zero bounces, one sample, a 0.01 px box filter), so the host can make the same pixels:
+
+- rays: the camera model's own (``Intrinsics.pixel_rays``: every lens synthgen knows, radtan and equidistant
+  exact), from the pose's centre, cast with Embree (``embreex``) against the triangles in float32, as Cycles
+  casts them;
+- depth: the hit's distance again in float64 from the hit triangle's plane, times the ray's z (planar, stored
+  float32): within float32's rounding of the exact depth, where Cycles' own float32 hit is up to ~0.03 mm off
+  at 40 m (``tests/test_host_render.py`` measures both against a float64 reference);
+- colour: the hit's UV from its barycentrics, looked up as Cycles looks up an 8-bit sRGB image (Linear
+  interpolation, REPEAT extension): bilinear between the four nearest texel centres on the bytes, texel
+  (i, j) at ((i + 0.5) / W, (j + 0.5) / H) from the image's bottom row, the result turned linear
+  afterwards; vertex colours interpolated linear; a material's colour as it is. Then, as for Cycles'
+  Combined pass, ``linear_to_srgb8``;
+- normals: each hit triangle's geometric normal (Cycles' True Normal), turned into the OpenCV camera frame and
+  facing the camera (n . ray < 0), as the session's ``camera_normals`` makes Cycles' AOV.
+
+Frames come in the Blender session's terms (``Frame``: 8-bit sRGB, planar depth with 1e10 where nothing is
+hit, normals in the OpenCV camera frame), so every sensor downstream works unchanged. The casting runs on
+every core the process may use (Embree releases the GIL; the frame is cut into bands).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from synthgen.camera.model import Intrinsics
+from synthgen.dataset.codec import srgb8_of
+from synthgen.errors import SynthgenError
+from synthgen.mesh.surface import Surface, load_surface
+from synthgen.render.session import RAY_CACHE, Frame, SceneSpec, View
+
+NO_HIT = 1e10  # what Cycles' Z pass holds where a ray hits nothing
+BAND_ROWS = 32  # rows per band of work: small enough to share out, large enough to keep Embree busy
+
+
+def cores() -> int:
+    """The cores this process may run on (a SLURM or container limit included)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _kernels() -> Any:
+    """The compiled shading loop (numba, compiled once and cached on disk)."""
+    try:
+        import numba
+    except ImportError:
+        raise SynthgenError("--renderer host needs numba (pip install 'synthgen[host]')") from None
+    return _compile(numba)
+
+
+@functools.lru_cache(maxsize=1)
+def _compile(numba: Any) -> Any:
+    @numba.njit(nogil=True, cache=True, fastmath=False)
+    def shade(tri, origin, directions, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, texels, colour8,
+              vc, rgb, depth, normal):  # fmt: skip
+        with_normals = normal.shape[0] > 0
+        for i in range(tri.shape[0]):
+            t = tri[i]
+            if t < 0:
+                depth[i] = NO_HIT
+                for c in range(3):
+                    rgb[i, c] = 0
+                    if with_normals:
+                        normal[i, c] = 0.0
+                continue
+            if with_normals:  # the camera's terms, n_cam = R^T n, facing the camera: n . ray < 0
+                n0 = plane[t, 3] * R[0, 0] + plane[t, 4] * R[1, 0] + plane[t, 5] * R[2, 0]
+                n1 = plane[t, 3] * R[0, 1] + plane[t, 4] * R[1, 1] + plane[t, 5] * R[2, 1]
+                n2 = plane[t, 3] * R[0, 2] + plane[t, 4] * R[1, 2] + plane[t, 5] * R[2, 2]
+                flip = -1.0 if n0 * rays[i, 0] + n1 * rays[i, 1] + n2 * rays[i, 2] > 0 else 1.0
+                length = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                scale = flip / length if length > 0 else 0.0
+                normal[i, 0] = np.float32(n0 * scale)
+                normal[i, 1] = np.float32(n1 * scale)
+                normal[i, 2] = np.float32(n2 * scale)
+            # The distance again in float64 from the triangle's plane; the barycentrics of that point.
+            dn = 0.0
+            on = 0.0
+            for k in range(3):
+                dn += directions[i, k] * plane[t, 3 + k]
+                on += (plane[t, k] - origin[k]) * plane[t, 3 + k]
+            s = on / dn
+            depth[i] = np.float32(s * rays[i, 2])
+            bu = 0.0
+            bv = 0.0
+            for k in range(3):
+                rel = origin[k] + s * directions[i, k] - plane[t, k]
+                bu += rel * plane[t, 6 + k]
+                bv += rel * plane[t, 9 + k]
+            m = material[t]
+            j = mat_tex[m]
+            if j >= 0:  # Cycles' Linear lookup, REPEAT: texel centres at (i + 0.5) / W from the bottom row
+                fu = np.float32(bu)
+                fv = np.float32(bv)
+                tu = uv[t, 0] + fu * (uv[t, 2] - uv[t, 0]) + fv * (uv[t, 4] - uv[t, 0])
+                tv = uv[t, 1] + fu * (uv[t, 3] - uv[t, 1]) + fv * (uv[t, 5] - uv[t, 1])
+                W = tex_w[j]
+                H = tex_h[j]
+                x = tu * np.float32(W) - np.float32(0.5)
+                y = tv * np.float32(H) - np.float32(0.5)
+                fx = np.floor(x)
+                fy = np.floor(y)
+                ax = x - fx
+                ay = y - fy
+                x0 = int(fx) % W
+                y0 = int(fy) % H
+                x1 = (x0 + 1) % W
+                y1 = (y0 + 1) % H
+                r0 = tex_off[j] + (H - 1 - y0) * W  # the file's rows run from the top
+                r1 = tex_off[j] + (H - 1 - y1) * W
+                for c in range(3):
+                    p00 = np.float32(texels[r0 + x0, c])
+                    p01 = np.float32(texels[r0 + x1, c])
+                    p10 = np.float32(texels[r1 + x0, c])
+                    p11 = np.float32(texels[r1 + x1, c])
+                    value = (np.float32(1) - ay) * ((np.float32(1) - ax) * p00 + ax * p01) + ay * (
+                        (np.float32(1) - ax) * p10 + ax * p11
+                    )
+                    rgb[i, c] = np.uint8(min(255.0, max(0.0, np.floor(value + 0.5))))
+            elif vc.shape[0] > 0:  # vertex colours, linear, interpolated; then the sRGB transfer function
+                for c in range(3):
+                    lin = vc[t, c] + bu * (vc[t, 3 + c] - vc[t, c]) + bv * (vc[t, 6 + c] - vc[t, c])
+                    lin = min(1.0, max(0.0, lin))
+                    e = 12.92 * lin if lin <= 0.0031308 else 1.055 * lin ** (1.0 / 2.4) - 0.055
+                    rgb[i, c] = np.uint8(np.floor(e * 255.0 + 0.5))
+            else:
+                for c in range(3):
+                    rgb[i, c] = colour8[m, c]
+
+    return shade
+
+
+class HostRenderer:
+    """A surface's triangles in an Embree scene, and its look: renders frames of any camera and pose."""
+
+    def __init__(self, surface: Surface, threads: int | None = None) -> None:
+        try:
+            from embreex import mesh_construction, rtcore_scene
+        except ImportError:
+            raise SynthgenError("--renderer host needs embreex (pip install embreex)") from None
+        if not surface.triangles:
+            raise SynthgenError("--renderer host: the mesh has no triangles")
+        self._shade = _kernels()
+        self.surface = surface
+        self._scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(
+            self._scene, surface.vertices.astype(np.float32), np.ascontiguousarray(surface.faces, dtype=np.int32)
+        )
+        v0, v1, v2 = (surface.vertices[surface.faces[:, k]] for k in range(3))
+        e1, e2 = v1 - v0, v2 - v0
+        del v1, v2
+        n = np.cross(e1, e2)
+        n2 = np.einsum("ij,ij->i", n, n)[:, None]
+        length = np.sqrt(n2)
+        unit = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+        # Per triangle, one row: its first corner, its unit normal and the dual basis (a, b) of its edges, so a
+        # point p of its plane has barycentrics u = (p - v0) . a, v = (p - v0) . b (p = v0 + u e1 + v e2).
+        a = np.divide(np.cross(e2, n), n2, out=np.zeros_like(n), where=n2 > 0)
+        b = np.divide(np.cross(n, e1), n2, out=np.zeros_like(n), where=n2 > 0)
+        del e1, e2, n, n2, length
+        self._plane = np.ascontiguousarray(np.concatenate([v0, unit, a, b], axis=1))  # (F, 12) float64
+        del v0, unit, a, b
+        self._uv = np.ascontiguousarray(surface.uv.reshape(-1, 6), dtype=np.float32)  # u0 v0 u1 v1 u2 v2
+        vc = surface.vertex_colour_linear
+        self._vc = np.zeros((0, 9)) if vc is None else np.ascontiguousarray(vc.reshape(-1, 9), dtype=np.float64)
+        self._material = np.ascontiguousarray(surface.material, dtype=np.int64)
+        slots = [m.texture for m in surface.materials]
+        self._mat_tex = np.array([-1 if t is None else i for i, t in enumerate(slots)], dtype=np.int64)
+        self._tex_off = np.array([t[0] if t else 0 for t in slots], dtype=np.int64)
+        self._tex_w = np.array([t[1] if t else 1 for t in slots], dtype=np.int64)
+        self._tex_h = np.array([t[2] if t else 1 for t in slots], dtype=np.int64)
+        self._colour8 = srgb8_of(np.array([m.colour_linear for m in surface.materials]))
+        self._texels = surface.texels if len(surface.texels) else np.zeros((1, 3), np.uint8)
+        self._pool = ThreadPoolExecutor(max_workers=threads or cores(), thread_name_prefix="synthgen-host")
+        self._rays: dict[Intrinsics, np.ndarray] = {}
+        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))  # builds the BVH now
+        self._band(np.array([[0.0, 0.0, 1.0]]), np.eye(4), True)  # and compiles (or loads) the shading loop
+
+    def rays(self, intr: Intrinsics) -> np.ndarray:
+        """Unit rays through every pixel centre, OpenCV camera frame (kept for the cameras in use)."""
+        if intr not in self._rays:
+            if len(self._rays) >= RAY_CACHE:
+                del self._rays[next(iter(self._rays))]
+            self._rays[intr] = intr.pixel_rays()
+        return self._rays[intr]
+
+    def _band(
+        self, rays: np.ndarray, T_local_from_cam: np.ndarray, normals: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """One band of rays (N, 3): 8-bit sRGB (N, 3), planar depth (N,) float32 and with ``normals`` unit normals
+        (N, 3) float32 in the camera's frame."""
+        R, origin = np.ascontiguousarray(T_local_from_cam[:3, :3]), np.ascontiguousarray(T_local_from_cam[:3, 3])
+        directions = rays @ R.T
+        o32 = np.ascontiguousarray(np.broadcast_to(origin.astype(np.float32), directions.shape))
+        tri = np.asarray(self._scene.run(o32, directions.astype(np.float32)), dtype=np.int64)
+        rgb = np.empty((len(rays), 3), dtype=np.uint8)
+        depth = np.empty(len(rays), dtype=np.float32)
+        normal = np.empty((len(rays) if normals else 0, 3), dtype=np.float32)
+        self._shade(
+            tri, origin, directions, rays, R, self._plane, self._uv, self._material, self._mat_tex, self._tex_off,
+            self._tex_w, self._tex_h, self._texels, self._colour8, self._vc, rgb, depth, normal,
+        )  # fmt: skip
+        return rgb, depth, normal if normals else None
+
+    def render(self, intr: Intrinsics, T_local_from_cam: np.ndarray, normals: bool = False) -> Frame:
+        """A frame through ``intr`` from ``T_local_from_cam`` (4x4, OpenCV camera axes, local frame)."""
+        rays = self.rays(intr)
+        H, W = intr.height, intr.width
+        flat = rays.reshape(-1, 3)
+        T = np.asarray(T_local_from_cam, dtype=np.float64)
+        step = BAND_ROWS * W
+        bands = list(self._pool.map(lambda s: self._band(flat[s : s + step], T, normals), range(0, H * W, step)))
+        rgb = np.concatenate([b[0] for b in bands]).reshape(H, W, 3)
+        depth = np.concatenate([b[1] for b in bands]).reshape(H, W)
+        normal = np.concatenate([b[2] for b in bands]).reshape(H, W, 3) if normals else None
+        return Frame(rgb=rgb, depth=depth, normal=normal)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
+
+
+class HostSession:
+    """The Blender session's part (``submit``, ``receive``, ``pending``, ``info``) played by the host renderer."""
+
+    def __init__(self, spec: SceneSpec, log_path: Path | None = None, blender: str | None = None) -> None:
+        if spec.shading != "baked" or spec.samples != 1 or spec.faces or spec.custom_camera:
+            why = (
+                "lit shading"
+                if spec.shading != "baked"
+                else "more than one sample a pixel"
+                if spec.samples != 1
+                else "polygon ids (labels)"
+                if spec.faces
+                else "a rolling shutter's camera"
+            )
+            raise SynthgenError(f"--renderer host renders baked shading at one sample a pixel, not {why}")
+        self.spec = spec
+        surface = load_surface(spec.mesh, spec.local_from_file)
+        self.renderer = HostRenderer(surface)
+        self.info: dict[str, Any] = {"warnings": list(surface.warnings), "renderer": "host", "faces": surface.triangles}
+        self._pending: list[View] = []
+
+    def submit(self, pose: View, row_poses: np.ndarray | None = None) -> None:
+        if row_poses is not None:
+            raise SynthgenError("--renderer host renders no rolling shutter")
+        intr = pose.intrinsics or self.spec.intrinsics
+        if (intr.width, intr.height) != (self.spec.intrinsics.width, self.spec.intrinsics.height):
+            raise ValueError(f"a pose of {intr.width}x{intr.height} in a scene of another size")
+        self._pending.append(pose)
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def receive(self) -> tuple[View, Frame]:
+        """The oldest submitted frame, rendered now, with its views through the rig's other cameras."""
+        pose = self._pending.pop(0)
+        intr = pose.intrinsics or self.spec.intrinsics
+        frame = self.renderer.render(intr, pose.T_local_from_cam, self.spec.normals)
+        views = {
+            c.name: self.renderer.render(c.calibration, pose.T_local_from_cam @ c.T_cam0_from_cam, self.spec.normals)
+            for c in self.spec.cameras
+        }
+        return pose, dataclasses.replace(frame, views=views)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> HostSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
