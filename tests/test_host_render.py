@@ -237,6 +237,7 @@ def members_sha256(root: Path) -> dict[str, str]:
     return out
 
 
+@pytest.mark.slow  # whole jobs, several seconds each (no Blender)
 def test_a_host_job_with_every_channel_verifies_and_is_the_same_on_two_workers(tmp_path):
     """Normals, radar, LiDAR and camera effects from host frames; the dataset verifies, and two workers write
     the bytes one writes."""
@@ -256,6 +257,7 @@ def test_a_host_job_with_every_channel_verifies_and_is_the_same_on_two_workers(t
     assert all(s.normal is not None and s.radar is not None and s.lidar is not None for s in samples)
 
 
+@pytest.mark.slow  # whole jobs, several seconds each (no Blender)
 def test_a_host_sequence_has_flow_imu_and_motion_blur(tmp_path):
     args = ["render", "--mesh", str(DEMO), "--trajectory", "random", "--sequences", "1", "--frames", "4"]
     args += ["--rate", "10", "--width", "96", "--height", "72", "--outputs", "rgb,depth,flow", "--imu", "200"]
@@ -330,6 +332,7 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         assert np.median(host_err) <= np.median(cycles_err) + 1e-7
 
 
+@pytest.mark.slow  # whole jobs, several seconds each (no Blender)
 def test_a_host_twin_renders_a_flight_s_shots(tmp_path):
     """A flight's shots (``--poses``, each with its own camera) through the host: the poses exported from a
     host dataset come back as its frames."""
@@ -348,3 +351,21 @@ def test_a_host_twin_renders_a_flight_s_shots(tmp_path):
         match = min(stills.values(), key=lambda s: np.abs(s.T_world_from_cam - shot.T_world_from_cam).max())
         np.testing.assert_allclose(shot.T_world_from_cam, match.T_world_from_cam, atol=1e-6)
         assert (shot.rgb == match.rgb).mean() > 0.999 and np.abs(shot.depth - match.depth).max() < 1e-4
+
+
+def test_an_obj_s_geometry_is_parsed_once_and_kept(tmp_path, monkeypatch):
+    monkeypatch.setenv("SYNTHGEN_CACHE", str(tmp_path / "cache"))
+    mesh, _ = multi_material_obj(tmp_path)
+    first = load_surface(mesh, np.eye(4))
+    kept = list((tmp_path / "cache" / "surface").glob("*/geometry.npz"))
+    assert len(kept) == 1
+    (tmp_path / "m.mtl").write_text((tmp_path / "m.mtl").read_text().replace("Kd 0.2 0.5 0.05", "Kd 0.9 0.1 0.1"))
+    again = load_surface(mesh, np.eye(4))  # from the cache: the same triangles, the MTL read afresh
+    for name in ("vertices", "faces", "uv", "material"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(again, name))
+    assert [m.name for m in again.materials] == [m.name for m in first.materials]
+    assert again.materials[3].colour_linear == (0.9, 0.1, 0.1)
+    shifted = np.eye(4)  # another matrix: an entry of its own
+    shifted[:3, 3] = (1.0, 2.0, 3.0)
+    np.testing.assert_allclose(load_surface(mesh, shifted).vertices, first.vertices + (1.0, 2.0, 3.0))
+    assert len(list((tmp_path / "cache" / "surface").glob("*/geometry.npz"))) == 2

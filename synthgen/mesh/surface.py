@@ -9,7 +9,9 @@ The look is read as Blender's importers and synthgen's baked materials make it (
 - PLY: its vertex colours (8-bit sRGB, turned linear per vertex as Blender's importer does), else grey 0.8.
 
 Coordinates are the file's, turned by ``local_from_file`` (the matrix that takes what Blender imports to the
-job's local frame, ``SceneSpec.local_from_file``), in float64.
+job's local frame, ``SceneSpec.local_from_file``), in float64. An OBJ's geometry is parsed once and kept in the
+cache (``synthgen.mesh.cache``, by the file's sha256 and the matrix); its materials and textures are read each
+time, so an edited MTL or texture shows at once.
 """
 
 from __future__ import annotations
@@ -21,13 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from synthgen.errors import SynthgenError
+from synthgen.files import file_sha256, publish, temp_name
 from synthgen.mesh import obj
+from synthgen.mesh.cache import cache_dir
 from synthgen.mesh.objfast import _lines
 from synthgen.mesh.texels import _chunk, _material, _ObjFaces
 
 DEFAULT_LINEAR = (0.8, 0.8, 0.8)  # a Principled BSDF's Base Color when nothing sets it
 MISSING_LINEAR = (0.5, 0.5, 0.5)  # a texture Blender could not load (the worker's GREY)
 HOST_FORMATS = (".obj", ".ply")  # what the host renderer reads (glTF, FBX and .blend: Cycles)
+SURFACE_VERSION = 1  # of the cached geometry: bump when its parse changes
 
 
 def srgb_to_linear(v: np.ndarray) -> np.ndarray:
@@ -105,8 +110,15 @@ def _mtl_colours(mats: obj.ObjMaterials) -> dict[str, tuple[float, float, float]
     return out
 
 
-def obj_surface(path: Path, local_from_file: np.ndarray) -> Surface:
-    """An OBJ's look (see the module's docstring)."""
+def _obj_geometry(path: Path, local_from_file: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(vertices (V, 3) local, faces (F, 3), uv (F, 3, 2) float32, material (F,), material names in their order
+    of first use) of an OBJ, parsed once and kept in the cache by the file's sha256 and the matrix: every later
+    job and worker on the mesh loads it in a fraction of the parse."""
+    d = cache_dir("surface", file_sha256(path), np.asarray(local_from_file).round(12).tolist(), SURFACE_VERSION)
+    kept = d / "geometry.npz"
+    if kept.exists():
+        with np.load(kept) as z:
+            return z["vertices"], z["faces"], z["uv"], z["material"], z["names"]
     acc = _ObjFaces([], [], [], [], [], {})
     material = _material(acc, b"usemtl ")  # faces before any usemtl: the unnamed material
     for lines in _lines(path):
@@ -123,13 +135,27 @@ def obj_surface(path: Path, local_from_file: np.ndarray) -> Surface:
     has = (t_idx >= 0) & (t_idx < len(texcoords))
     if len(texcoords):
         uv[has] = texcoords[t_idx[has]]
+    names = np.array([name for name, _ in sorted(acc.materials.items(), key=lambda kv: kv[1])], dtype=str)
+    tmp = temp_name(kept)
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, vertices=vertices, faces=v_idx, uv=uv, material=mtl, names=names)
+        publish(tmp, kept)
+    except OSError:  # a read-only cache: parse again next time
+        tmp.unlink(missing_ok=True)
+    return vertices, v_idx, uv, mtl, names
+
+
+def obj_surface(path: Path, local_from_file: np.ndarray) -> Surface:
+    """An OBJ's look (see the module's docstring)."""
+    vertices, v_idx, uv, mtl, names = _obj_geometry(path, local_from_file)
     scanned = obj.scan_obj(path)
     textures = {t.material: t for t in scanned.textures if t.key.lower() == "map_kd"}
     colours = _mtl_colours(scanned)
     notes: list[str] = []
     materials: list[Material] = []
     found: list[tuple[int, Path, int, int]] = []  # (material, image, width, height)
-    for name, k in sorted(acc.materials.items(), key=lambda kv: kv[1]):
+    for k, name in enumerate(str(n) for n in names):
         ref = textures.get(name)
         size = None
         if ref is not None and ref.path is not None:

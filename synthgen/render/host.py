@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -251,32 +251,40 @@ class HostSession:
         surface = load_surface(spec.mesh, spec.local_from_file)
         self.renderer = HostRenderer(surface)
         self.info: dict[str, Any] = {"warnings": list(surface.warnings), "renderer": "host", "faces": surface.triangles}
-        self._pending: list[View] = []
+        self._pending: list[tuple[View, Future[Frame]]] = []
+        self._runner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-host-frames")  # frames in order
 
     def submit(self, pose: View, row_poses: np.ndarray | None = None) -> None:
+        """Queue a frame: it renders on a thread of its own (Embree and the shading loop leave the interpreter
+        free), so the job prepares the next pose meanwhile, as it does while Blender renders."""
         if row_poses is not None:
             raise SynthgenError("--renderer host renders no rolling shutter")
         intr = pose.intrinsics or self.spec.intrinsics
         if (intr.width, intr.height) != (self.spec.intrinsics.width, self.spec.intrinsics.height):
             raise ValueError(f"a pose of {intr.width}x{intr.height} in a scene of another size")
-        self._pending.append(pose)
+        self._pending.append((pose, self._runner.submit(self._render, pose, intr)))
+
+    def _render(self, pose: View, intr: Intrinsics) -> Frame:
+        frame = self.renderer.render(intr, pose.T_local_from_cam, self.spec.normals)
+        views = {
+            c.name: self.renderer.render(c.calibration, pose.T_local_from_cam @ c.T_cam0_from_cam, self.spec.normals)
+            for c in self.spec.cameras
+        }
+        return dataclasses.replace(frame, views=views)
 
     @property
     def pending(self) -> int:
         return len(self._pending)
 
     def receive(self) -> tuple[View, Frame]:
-        """The oldest submitted frame, rendered now, with its views through the rig's other cameras."""
-        pose = self._pending.pop(0)
-        intr = pose.intrinsics or self.spec.intrinsics
-        frame = self.renderer.render(intr, pose.T_local_from_cam, self.spec.normals)
-        views = {
-            c.name: self.renderer.render(c.calibration, pose.T_local_from_cam @ c.T_cam0_from_cam, self.spec.normals)
-            for c in self.spec.cameras
-        }
-        return pose, dataclasses.replace(frame, views=views)
+        """The oldest submitted frame, with its views through the rig's other cameras."""
+        pose, frame = self._pending.pop(0)
+        return pose, frame.result()
 
     def close(self) -> None:
+        for _, frame in self._pending:
+            frame.cancel()
+        self._runner.shutdown(wait=True)
         self.renderer.close()
 
     def __enter__(self) -> HostSession:
