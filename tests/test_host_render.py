@@ -369,3 +369,36 @@ def test_an_obj_s_geometry_is_parsed_once_and_kept(tmp_path, monkeypatch):
     shifted[:3, 3] = (1.0, 2.0, 3.0)
     np.testing.assert_allclose(load_surface(mesh, shifted).vertices, first.vertices + (1.0, 2.0, 3.0))
     assert len(list((tmp_path / "cache" / "surface").glob("*/geometry.npz"))) == 2
+
+
+@pytest.mark.slow  # a whole job (no Blender)
+def test_a_host_rig_renders_every_camera_through_its_own_lens(tmp_path):
+    """A Kalibr camchain of a radtan cam0 and an equidistant cam1 on its mount: each camera's depth against an
+    independent cast (OpenCV's undistortion, trimesh) from the pose the test chains itself."""
+    import yaml
+
+    from synthgen.dataset.verify import verify
+    from tests.conftest import DEMO_MESH, DRONE_CAMERA, RIG_CAMERA
+    from tests.test_lens import independent_depth
+    from tests.test_rig import T_CAM0_FROM_CAM1, kalibr
+
+    chain = tmp_path / "camchain.yaml"
+    chain.write_text(
+        yaml.safe_dump({"cam0": kalibr(DRONE_CAMERA), "cam1": kalibr(RIG_CAMERA.resized(640, 480), T_CAM0_FROM_CAM1)})
+    )
+    out = tmp_path / "ds"
+    args = ["render", "--mesh", str(DEMO_MESH), "--rig", str(chain), "--width", "64", "--n", "2"]
+    result = run_cli(
+        *args, "--altitude", "25", "45", "--outputs", "rgb,depth,normal", "--renderer", "host", "--out", str(out)
+    )
+    assert result.returncode == 0, result.stderr
+    assert verify(out) == ([], 2)
+    for s in open_dataset(out).iter_samples():
+        cam0, cam1 = s.cameras["cam0"], s.cameras["cam1"]
+        chained = cam0.T_world_from_cam @ T_CAM0_FROM_CAM1
+        for view, intr, T in (
+            (cam0, DRONE_CAMERA.resized(64), cam0.T_world_from_cam),
+            (cam1, RIG_CAMERA.resized(32), chained),
+        ):
+            err = np.abs(view.depth.astype(np.float64) - independent_depth(DEMO_MESH, intr, T))
+            assert np.median(err) < 1e-5 and np.percentile(err, 99) < 1e-4, (view.name, err.max())
