@@ -26,8 +26,7 @@ from synthgen.errors import SynthgenError
 from synthgen.files import file_sha256, publish, temp_name
 from synthgen.mesh import obj
 from synthgen.mesh.cache import cache_dir
-from synthgen.mesh.objfast import _lines
-from synthgen.mesh.texels import _chunk, _material, _ObjFaces
+from synthgen.mesh.texels import obj_indices
 
 DEFAULT_LINEAR = (0.8, 0.8, 0.8)  # a Principled BSDF's Base Color when nothing sets it
 MISSING_LINEAR = (0.5, 0.5, 0.5)  # a texture Blender could not load (the worker's GREY)
@@ -119,15 +118,8 @@ def _obj_geometry(path: Path, local_from_file: np.ndarray) -> tuple[np.ndarray, 
     if kept.exists():
         with np.load(kept) as z:
             return z["vertices"], z["faces"], z["uv"], z["material"], z["names"]
-    acc = _ObjFaces([], [], [], [], [], {})
-    material = _material(acc, b"usemtl ")  # faces before any usemtl: the unnamed material
-    for lines in _lines(path):
-        material = _chunk(acc, lines, material)
-    positions = np.concatenate(acc.positions) if acc.positions else np.zeros((0, 3))
-    texcoords = np.concatenate(acc.texcoords) if acc.texcoords else np.zeros((0, 2))
-    v_idx = np.concatenate(acc.v_idx) if acc.v_idx else np.zeros((0, 3), np.int64)
-    t_idx = np.concatenate(acc.t_idx) if acc.t_idx else np.zeros((0, 3), np.int64)
-    mtl = np.concatenate(acc.mtl_idx) if acc.mtl_idx else np.zeros(0, np.int64)
+    read = obj_indices(path)
+    positions, texcoords, v_idx, t_idx, mtl = read.positions, read.texcoords, read.v_idx, read.t_idx, read.material
     ok = (v_idx >= 0).all(axis=1) & (v_idx < len(positions)).all(axis=1)
     v_idx, t_idx, mtl = v_idx[ok], t_idx[ok], mtl[ok]
     vertices = _apply(local_from_file, positions)
@@ -135,7 +127,7 @@ def _obj_geometry(path: Path, local_from_file: np.ndarray) -> tuple[np.ndarray, 
     has = (t_idx >= 0) & (t_idx < len(texcoords))
     if len(texcoords):
         uv[has] = texcoords[t_idx[has]]
-    names = np.array([name for name, _ in sorted(acc.materials.items(), key=lambda kv: kv[1])], dtype=str)
+    names = np.array(read.materials, dtype=str)
     tmp = temp_name(kept)
     try:
         with open(tmp, "wb") as f:

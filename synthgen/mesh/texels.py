@@ -193,17 +193,39 @@ def footprints(tri_xyz: np.ndarray, tri_uv: np.ndarray, pixels: np.ndarray) -> n
     return out
 
 
-def obj_texels(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
-    """An OBJ's triangles (F, 3, 3) in the file's coordinates, their texel footprints (F,), and a note."""
+@dataclass(frozen=True)
+class ObjIndices:
+    """An OBJ's positions and texcoords, and per triangle (fanned from each polygon's first corner, in file order)
+    its position and texcoord indices (-1: none) and material; ``materials``: names, in their order of first use."""
+
+    positions: np.ndarray  # (V, 3) float64, the file's coordinates
+    texcoords: np.ndarray  # (T, 2) float64
+    v_idx: np.ndarray  # (F, 3) int64
+    t_idx: np.ndarray  # (F, 3) int64
+    material: np.ndarray  # (F,) int64
+    materials: tuple[str, ...]
+
+
+def obj_indices(path: Path) -> ObjIndices:
+    """Read an OBJ's triangles as indices (faces before any ``usemtl``: the unnamed material ``""``)."""
     acc = _ObjFaces([], [], [], [], [], {})
-    material = _material(acc, b"usemtl ")  # faces before any usemtl: the unnamed material
+    material = _material(acc, b"usemtl ")
     for lines in _lines(path):
         material = _chunk(acc, lines, material)
-    positions = np.concatenate(acc.positions) if acc.positions else np.zeros((0, 3))
-    texcoords = np.concatenate(acc.texcoords) if acc.texcoords else np.zeros((0, 2))
-    v_idx = np.concatenate(acc.v_idx) if acc.v_idx else np.zeros((0, 3), np.int64)
-    t_idx = np.concatenate(acc.t_idx) if acc.t_idx else np.zeros((0, 3), np.int64)
-    mtl = np.concatenate(acc.mtl_idx) if acc.mtl_idx else np.zeros(0, np.int64)
+    return ObjIndices(
+        np.concatenate(acc.positions) if acc.positions else np.zeros((0, 3)),
+        np.concatenate(acc.texcoords) if acc.texcoords else np.zeros((0, 2)),
+        np.concatenate(acc.v_idx) if acc.v_idx else np.zeros((0, 3), np.int64),
+        np.concatenate(acc.t_idx) if acc.t_idx else np.zeros((0, 3), np.int64),
+        np.concatenate(acc.mtl_idx) if acc.mtl_idx else np.zeros(0, np.int64),
+        tuple(name for name, _ in sorted(acc.materials.items(), key=lambda kv: kv[1])),
+    )
+
+
+def obj_texels(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    """An OBJ's triangles (F, 3, 3) in the file's coordinates, their texel footprints (F,), and a note."""
+    read = obj_indices(path)
+    positions, texcoords, v_idx, t_idx, mtl = read.positions, read.texcoords, read.v_idx, read.t_idx, read.material
     ok = (v_idx >= 0).all(axis=1) & (v_idx < len(positions)).all(axis=1)
     v_idx = np.where(ok[:, None], v_idx, 0)
     tri_xyz = positions[v_idx] if len(positions) else np.zeros((len(v_idx), 3, 3))
@@ -213,8 +235,8 @@ def obj_texels(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     if len(texcoords):
         tri_uv[has_uv] = texcoords[t_idx[has_uv]]
     sizes = {t.material: _image_size(t.path) for t in obj.scan_obj(path).textures if t.key.lower() == "map_kd"}
-    pixels = np.full(len(acc.materials), np.nan)
-    for name, k in acc.materials.items():
+    pixels = np.full(len(read.materials), np.nan)
+    for k, name in enumerate(read.materials):
         size = sizes.get(name)
         if size is not None:
             pixels[k] = size[0] * size[1]
