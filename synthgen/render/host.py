@@ -38,7 +38,7 @@ from synthgen.camera.model import Intrinsics
 from synthgen.dataset.codec import srgb8_of
 from synthgen.errors import SynthgenError
 from synthgen.mesh.surface import Surface, load_surface
-from synthgen.render.session import RAY_CACHE, Frame, SceneSpec, View
+from synthgen.render.session import Frame, RayCache, SceneSpec, View
 
 NO_HIT = 1e10  # what Cycles' Z pass holds where a ray hits nothing
 BAND_ROWS = 32  # rows per band of work: small enough to share out, large enough to keep Embree busy
@@ -185,17 +185,9 @@ class HostRenderer:
         self._colour8 = srgb8_of(np.array([m.colour_linear for m in surface.materials]))
         self._texels = surface.texels if len(surface.texels) else np.zeros((1, 3), np.uint8)
         self._pool = ThreadPoolExecutor(max_workers=threads or cores(), thread_name_prefix="synthgen-host")
-        self._rays: dict[Intrinsics, np.ndarray] = {}
+        self.rays = RayCache()  # the lens rays of the cameras in use
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))  # builds the BVH now
         self._band(np.array([[0.0, 0.0, 1.0]]), np.eye(4), True)  # and compiles (or loads) the shading loop
-
-    def rays(self, intr: Intrinsics) -> np.ndarray:
-        """Unit rays through every pixel centre, OpenCV camera frame (kept for the cameras in use)."""
-        if intr not in self._rays:
-            if len(self._rays) >= RAY_CACHE:
-                del self._rays[next(iter(self._rays))]
-            self._rays[intr] = intr.pixel_rays()
-        return self._rays[intr]
 
     def _band(
         self, rays: np.ndarray, T_local_from_cam: np.ndarray, normals: bool

@@ -190,6 +190,21 @@ def decode_frame(path: str | Path, normals: bool = False, faces: str | Path | bo
     return Frame(rgb=linear_to_srgb8(rgb), depth=depth, normal=normal, face=face)
 
 
+class RayCache:
+    """Unit rays through every pixel centre (OpenCV camera frame), kept for the last ``RAY_CACHE`` cameras a job
+    renders (a flight may hold a camera per shot)."""
+
+    def __init__(self) -> None:
+        self._rays: dict[Intrinsics, np.ndarray] = {}
+
+    def __call__(self, intr: Intrinsics) -> np.ndarray:
+        if intr not in self._rays:
+            if len(self._rays) >= RAY_CACHE:
+                del self._rays[next(iter(self._rays))]
+            self._rays[intr] = intr.pixel_rays()
+        return self._rays[intr]
+
+
 RigViewFile = tuple[str, Intrinsics, Path, np.ndarray]  # a rig camera's render of a frame: name, camera, file, pose
 
 
@@ -209,17 +224,10 @@ class BlenderSession(WorkerProcess):
         # (pose, file, camera, rolling rows, each rig camera's view of it)
         self._pending: list[tuple[View, Path, Intrinsics, np.ndarray | None, list[RigViewFile]]] = []
         self._camera: Intrinsics | None = spec.intrinsics  # what the worker's camera is now (None: a rolling one)
-        self._rays: dict[Intrinsics, np.ndarray] = {}
+        # Unit rays through every pixel centre: a custom camera's Z pass is the distance along them (their z makes
+        # it planar), and normals face the camera along them.
+        self.rays = RayCache()
         self.info = self.call(spec.setup_request())
-
-    def rays(self, intr: Intrinsics) -> np.ndarray:
-        """Unit rays through every pixel centre: a custom camera's Z pass is the distance along them (their
-        z makes it planar), and normals face the camera along them. Kept per camera a job renders."""
-        if intr not in self._rays:
-            if len(self._rays) >= RAY_CACHE:  # a flight may hold a camera per shot: keep the recent ones
-                del self._rays[next(iter(self._rays))]
-            self._rays[intr] = intr.pixel_rays()
-        return self._rays[intr]
 
     def submit(self, pose: View, row_poses: np.ndarray | None = None) -> None:
         """Queue a frame; a pose with intrinsics of its own (a flight's shot) gets its camera first.
