@@ -316,7 +316,6 @@ class RenderConfig(Group):
             return
         from synthgen.mesh.surface import HOST_FORMATS
 
-        effects = effects_of(self)
         why = (
             "lit shading (it renders --shading baked)"
             if self.render.shading != "baked"
@@ -326,8 +325,6 @@ class RenderConfig(Group):
             if Path(self.mesh).suffix.lower() not in HOST_FORMATS
             else "--labels (their polygon ids come from Blender's import)"
             if self.sensors.labels.sources
-            else "a rolling shutter"
-            if effects is not None and effects.readout_time_s is not None
             else None
         )
         if why is not None:

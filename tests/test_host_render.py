@@ -195,13 +195,10 @@ def test_the_frame_is_the_same_on_any_number_of_threads(tmp_path):
     [
         (["--shading", "lit"], "lit shading"),
         (["--samples", "4"], "4 samples a pixel"),
-        (["--camera-effects", "rolling.yaml"], "a rolling shutter"),
     ],
 )
 def test_what_the_host_renderer_does_not_render_is_refused_early(tmp_path, flags, why):
-    (tmp_path / "rolling.yaml").write_text("readout_time_s: 0.02\nspeed_mps: 8\n")
     args = ["render", "--mesh", str(DEMO), "--n", "1", "--out", str(tmp_path / "out"), "--renderer", "host"]
-    flags = [str(tmp_path / f) if f.endswith(".yaml") else f for f in flags]
     result = cli_in_process(*args, *flags)
     assert result.returncode != 0
     assert f"--renderer host does not render {why}" in result.stderr and "--renderer cycles" in result.stderr
@@ -292,6 +289,8 @@ CASES = {
     "demo, equidistant": (None, ("--distortion-model", "equidistant", "--distortion", "0.05", "-0.01", "0.002", "0")),
     "four materials": ("multi", ()),
     "vertex colours (PLY)": ("ply", ()),
+    # A still moving at 8 m/s read out in 20 ms: each row from its own pose, depth and normals in its frame.
+    "demo, rolling shutter": ("rolling", ("--distortion-model", "radtan", "--distortion", "-0.25", "0.08", "0", "0")),
 }
 
 
@@ -307,6 +306,9 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         mesh = write_ply(tmp_path / "c.ply", v, f, rng.integers(0, 256, (len(v), 3), dtype=np.uint8))
     else:
         mesh = DEMO
+    if which == "rolling":
+        (tmp_path / "rolling.yaml").write_text("readout_time_s: 0.02\nspeed_mps: 8\n")
+        flags = (*flags, "--camera-effects", str(tmp_path / "rolling.yaml"))
     cycles, host = render_both(tmp_path, mesh, *flags)
     for c, h in zip(cycles, host):
         np.testing.assert_array_equal(c.T_world_from_cam, h.T_world_from_cam)
@@ -319,6 +321,9 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         assert np.percentile(dd, 99.5) < 5e-4 and (dd > 1e-3).mean() < 0.001, f"{case}: {np.percentile(dd, 99.5)}"
         ang = angle_deg(c.normal[surface], h.normal[surface])
         assert np.percentile(ang, 99) < 0.01, f"{case}: normals {np.percentile(ang, 99):.4f} deg at the 99th pct"
+        if which == "rolling":  # every row's own pose: the exact cast below is of one pose
+            assert c.meta == h.meta  # the same readout and motion, recorded alike
+            continue
         # Both against trimesh's float64 cast through OpenCV's rays, every 4th pixel: the host's depth is
         # float32's rounding of it; Cycles' own float32 hit is further off.
         dist = c.meta.get("distortion")

@@ -7,8 +7,9 @@ writes the same bytes.
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
@@ -55,6 +56,28 @@ def session_of(config: RenderConfig, spec: SceneSpec, log_path: Path, blender: s
     return BlenderSession(spec, log_path, blender)
 
 
+class StartingSession:
+    """The job's renderer on its way: the host's is made on a thread from now on (its surface and BVH while
+    the first pose is found: Embree's build and NumPy leave the interpreter free), Blender's when asked (its
+    process starts once a pose is found, so a hopeless mesh fails before Blender starts)."""
+
+    def __init__(self, config: RenderConfig, spec: SceneSpec, log_path: Path, blender: str | None) -> None:
+        self._make = lambda: session_of(config, spec, log_path, blender)
+        self._made: Future[BlenderSession] | None = None
+        if config.render.renderer == "host":
+            pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-host-start")
+            self._made = pool.submit(self._make)
+            pool.shutdown(wait=False)
+
+    def session(self) -> BlenderSession:
+        return self._make() if self._made is None else self._made.result()
+
+    def discard(self) -> None:
+        """Close a session made early that the job will not use (nothing to render, or the first pose failed)."""
+        if self._made is not None and self._made.exception() is None:
+            self._made.result().close()
+
+
 def render_shards(
     config: RenderConfig,
     shards: Iterable[int],
@@ -81,7 +104,7 @@ def render_shards(
     report = reporter or (lambda accepted, rejected: None)
     # Lazy: a shard another process packed in the meantime is skipped when its turn comes. A unit (a
     # sample, or a sequence whole) is rendered again unless all of it is staged.
-    todo = (
+    todo: Iterator[int] = (
         i
         for s in shards
         if not writer.is_packed(s)
@@ -107,8 +130,18 @@ def render_shards(
             writer.stage(index, members)
             writer.pack(writer.shard_of(index))
 
-    first = submit_next(None)  # a hopeless mesh fails here, before Blender starts
+    upcoming = next(todo, None)
+    if upcoming is None:  # all of it rendered already: no renderer to start
+        return 0
+    todo = itertools.chain([upcoming], todo)
+    starting = StartingSession(config, spec, writer.state_dir / "logs" / log_name, blender)
+    try:
+        first = submit_next(None)  # a hopeless mesh fails here, before Blender starts
+    except BaseException:
+        starting.discard()
+        raise
     if first is None:
+        starting.discard()
         return 0
     stored: deque[Future] = deque()
     rendered = 0
@@ -126,7 +159,7 @@ def render_shards(
         # fed: Blender renders the next frame meanwhile instead of waiting for the host.
         with (
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-writer") as pool,
-            session_of(config, spec, writer.state_dir / "logs" / log_name, blender) as session,
+            starting.session() as session,
         ):
             warn_all(session.info.get("warnings", []))
             rig.check_session(session.info)

@@ -196,18 +196,36 @@ def parse_mtl(path: Path, obj_dir: Path) -> tuple[MtlLine, ...]:
     return tuple(lines)
 
 
-def scan_obj(path: Path) -> ObjMaterials:
-    """The OBJ's mtllib and usemtl references, each resolved (one regex pass over the file)."""
-    libs: list[str] = []
+_REFS_READ: dict[tuple[str, int, int, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}  # by path and stat
+
+
+def _obj_refs(path: Path) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(every mtllib line's value, the usemtl names in order of first use): one regex pass over the file, kept
+    for the process while the file is unchanged (a job reads it for its mesh and again for its renderer)."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
+    kept = _REFS_READ.get(key)
+    if kept is not None:
+        return kept
+    libs: dict[str, None] = {}
     used: dict[str, None] = {}
     with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         for m in _REFS.finditer(mm):
             value = m.group(2).decode("utf-8", "replace")
-            if m.group(1) == b"usemtl":
-                used.setdefault(value, None)
-            else:  # several libraries may share one line; a name with spaces is taken whole if it exists
-                names = [value] if _find(value, path.parent, path.parent)[0] else value.split()
-                libs += [n for n in names if n not in libs]
+            (used if m.group(1) == b"usemtl" else libs).setdefault(value, None)
+    refs = tuple(libs), tuple(used)
+    _REFS_READ.clear()  # one file's at a time: a process renders one mesh
+    _REFS_READ[key] = refs
+    return refs
+
+
+def scan_obj(path: Path) -> ObjMaterials:
+    """The OBJ's mtllib and usemtl references, each resolved (the libraries and their textures on disk)."""
+    values, used = _obj_refs(path)
+    libs: list[str] = []
+    for value in values:  # several libraries may share one line; a name with spaces is taken whole if it exists
+        names = [value] if _find(value, path.parent, path.parent)[0] else value.split()
+        libs += [n for n in names if n not in libs]
     libraries = []
     for name in libs:
         found, as_written = _find(name, path.parent, path.parent)

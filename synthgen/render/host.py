@@ -64,8 +64,16 @@ def _kernels() -> Any:
 @functools.lru_cache(maxsize=1)
 def _compile(numba: Any) -> Any:
     @numba.njit(nogil=True, cache=True, fastmath=False)
-    def shade(tri, origin, directions, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, texels, colour8,
-              vc, rgb, depth, normal):  # fmt: skip
+    def aim(rays, R, origin, o32, d32):
+        """The band's rays in the local frame, as Embree takes them (float32): d = R ray, from the centre."""
+        for i in range(rays.shape[0]):
+            for k in range(3):
+                d32[i, k] = np.float32(R[k, 0] * rays[i, 0] + R[k, 1] * rays[i, 1] + R[k, 2] * rays[i, 2])
+                o32[i, k] = np.float32(origin[k])
+
+    @numba.njit(nogil=True, cache=True, fastmath=False)
+    def shade(tri, origin, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, texels, colour8, vc, rgb,
+              depth, normal):  # fmt: skip
         with_normals = normal.shape[0] > 0
         for i in range(tri.shape[0]):
             t = tri[i]
@@ -87,17 +95,19 @@ def _compile(numba: Any) -> Any:
                 normal[i, 1] = np.float32(n1 * scale)
                 normal[i, 2] = np.float32(n2 * scale)
             # The distance again in float64 from the triangle's plane; the barycentrics of that point.
-            dn = 0.0
+            d0 = R[0, 0] * rays[i, 0] + R[0, 1] * rays[i, 1] + R[0, 2] * rays[i, 2]  # the ray, as aim() cast it
+            d1 = R[1, 0] * rays[i, 0] + R[1, 1] * rays[i, 1] + R[1, 2] * rays[i, 2]
+            d2 = R[2, 0] * rays[i, 0] + R[2, 1] * rays[i, 1] + R[2, 2] * rays[i, 2]
+            dn = d0 * plane[t, 3] + d1 * plane[t, 4] + d2 * plane[t, 5]
             on = 0.0
             for k in range(3):
-                dn += directions[i, k] * plane[t, 3 + k]
                 on += (plane[t, k] - origin[k]) * plane[t, 3 + k]
             s = on / dn
             depth[i] = np.float32(s * rays[i, 2])
             bu = 0.0
             bv = 0.0
             for k in range(3):
-                rel = origin[k] + s * directions[i, k] - plane[t, k]
+                rel = origin[k] + s * (d0 if k == 0 else d1 if k == 1 else d2) - plane[t, k]
                 bu += rel * plane[t, 6 + k]
                 bv += rel * plane[t, 9 + k]
             m = material[t]
@@ -115,10 +125,14 @@ def _compile(numba: Any) -> Any:
                 fy = np.floor(y)
                 ax = x - fx
                 ay = y - fy
-                x0 = int(fx) % W
-                y0 = int(fy) % H
-                x1 = (x0 + 1) % W
-                y1 = (y0 + 1) % H
+                x0 = int(fx)
+                y0 = int(fy)
+                if x0 < 0 or x0 >= W:  # wrapped only where it must be: a division costs what the rest does
+                    x0 %= W
+                if y0 < 0 or y0 >= H:
+                    y0 %= H
+                x1 = x0 + 1 if x0 + 1 < W else 0
+                y1 = y0 + 1 if y0 + 1 < H else 0
                 r0 = tex_off[j] + (H - 1 - y0) * W  # the file's rows run from the top
                 r1 = tex_off[j] + (H - 1 - y1) * W
                 for c in range(3):
@@ -140,7 +154,40 @@ def _compile(numba: Any) -> Any:
                 for c in range(3):
                     rgb[i, c] = colour8[m, c]
 
-    return shade
+    @numba.njit(nogil=True, cache=True, fastmath=False)
+    def planes(vertices, faces, out):
+        """Per triangle, one row of ``out`` (F, 12): its first corner, its unit normal and the dual basis (a, b)
+        of its edges, so a point p of its plane has barycentrics u = (p - v0) . a, v = (p - v0) . b (p = v0 +
+        u e1 + v e2): a = (e2 x n) / |n|^2, b = (n x e1) / |n|^2 with n = e1 x e2; zeros for a degenerate one."""
+        for f in range(faces.shape[0]):
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            e10 = vertices[i1, 0] - vertices[i0, 0]
+            e11 = vertices[i1, 1] - vertices[i0, 1]
+            e12 = vertices[i1, 2] - vertices[i0, 2]
+            e20 = vertices[i2, 0] - vertices[i0, 0]
+            e21 = vertices[i2, 1] - vertices[i0, 1]
+            e22 = vertices[i2, 2] - vertices[i0, 2]
+            n0 = e11 * e22 - e12 * e21
+            n1 = e12 * e20 - e10 * e22
+            n2 = e10 * e21 - e11 * e20
+            nn = n0 * n0 + n1 * n1 + n2 * n2
+            length = np.sqrt(nn)
+            for k in range(3):
+                out[f, k] = vertices[i0, k]
+                out[f, 3 + k] = 0.0
+                out[f, 6 + k] = 0.0
+                out[f, 9 + k] = 0.0
+            if length > 0:
+                out[f, 3], out[f, 4], out[f, 5] = n0 / length, n1 / length, n2 / length
+            if nn > 0:
+                out[f, 6] = (e21 * n2 - e22 * n1) / nn
+                out[f, 7] = (e22 * n0 - e20 * n2) / nn
+                out[f, 8] = (e20 * n1 - e21 * n0) / nn
+                out[f, 9] = (n1 * e12 - n2 * e11) / nn
+                out[f, 10] = (n2 * e10 - n0 * e12) / nn
+                out[f, 11] = (n0 * e11 - n1 * e10) / nn
+
+    return aim, shade, planes
 
 
 class HostRenderer:
@@ -153,26 +200,18 @@ class HostRenderer:
             raise SynthgenError("--renderer host needs embreex (pip install embreex)") from None
         if not surface.triangles:
             raise SynthgenError("--renderer host: the mesh has no triangles")
-        self._shade = _kernels()
+        self._aim, self._shade, planes = _kernels()
         self.surface = surface
         self._scene = rtcore_scene.EmbreeScene()
         mesh_construction.TriangleMesh(
             self._scene, surface.vertices.astype(np.float32), np.ascontiguousarray(surface.faces, dtype=np.int32)
         )
-        v0, v1, v2 = (surface.vertices[surface.faces[:, k]] for k in range(3))
-        e1, e2 = v1 - v0, v2 - v0
-        del v1, v2
-        n = np.cross(e1, e2)
-        n2 = np.einsum("ij,ij->i", n, n)[:, None]
-        length = np.sqrt(n2)
-        unit = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-        # Per triangle, one row: its first corner, its unit normal and the dual basis (a, b) of its edges, so a
-        # point p of its plane has barycentrics u = (p - v0) . a, v = (p - v0) . b (p = v0 + u e1 + v e2).
-        a = np.divide(np.cross(e2, n), n2, out=np.zeros_like(n), where=n2 > 0)
-        b = np.divide(np.cross(n, e1), n2, out=np.zeros_like(n), where=n2 > 0)
-        del e1, e2, n, n2, length
-        self._plane = np.ascontiguousarray(np.concatenate([v0, unit, a, b], axis=1))  # (F, 12) float64
-        del v0, unit, a, b
+        self._plane = np.empty((surface.triangles, 12), dtype=np.float64)  # see planes(): one row a triangle
+        planes(
+            np.ascontiguousarray(surface.vertices, dtype=np.float64),
+            np.ascontiguousarray(surface.faces, dtype=np.int64),
+            self._plane,
+        )
         self._uv = np.ascontiguousarray(surface.uv.reshape(-1, 6), dtype=np.float32)  # u0 v0 u1 v1 u2 v2
         vc = surface.vertex_colour_linear
         self._vc = np.zeros((0, 9)) if vc is None else np.ascontiguousarray(vc.reshape(-1, 9), dtype=np.float64)
@@ -195,26 +234,49 @@ class HostRenderer:
         """One band of rays (N, 3): 8-bit sRGB (N, 3), planar depth (N,) float32 and with ``normals`` unit normals
         (N, 3) float32 in the camera's frame."""
         R, origin = np.ascontiguousarray(T_local_from_cam[:3, :3]), np.ascontiguousarray(T_local_from_cam[:3, 3])
-        directions = rays @ R.T
-        o32 = np.ascontiguousarray(np.broadcast_to(origin.astype(np.float32), directions.shape))
-        tri = np.asarray(self._scene.run(o32, directions.astype(np.float32)), dtype=np.int64)
+        o32, d32 = np.empty((len(rays), 3), np.float32), np.empty((len(rays), 3), np.float32)
+        self._aim(rays, R, origin, o32, d32)
+        tri = self._scene.run(o32, d32)
         rgb = np.empty((len(rays), 3), dtype=np.uint8)
         depth = np.empty(len(rays), dtype=np.float32)
         normal = np.empty((len(rays) if normals else 0, 3), dtype=np.float32)
         self._shade(
-            tri, origin, directions, rays, R, self._plane, self._uv, self._material, self._mat_tex, self._tex_off,
-            self._tex_w, self._tex_h, self._texels, self._colour8, self._vc, rgb, depth, normal,
+            tri, origin, rays, R, self._plane, self._uv, self._material, self._mat_tex, self._tex_off, self._tex_w,
+            self._tex_h, self._texels, self._colour8, self._vc, rgb, depth, normal,
         )  # fmt: skip
         return rgb, depth, normal if normals else None
 
-    def render(self, intr: Intrinsics, T_local_from_cam: np.ndarray, normals: bool = False) -> Frame:
-        """A frame through ``intr`` from ``T_local_from_cam`` (4x4, OpenCV camera axes, local frame)."""
+    def render(
+        self,
+        intr: Intrinsics,
+        T_local_from_cam: np.ndarray,
+        normals: bool = False,
+        T_ref_from_row: np.ndarray | None = None,
+    ) -> Frame:
+        """A frame through ``intr`` from ``T_local_from_cam`` (4x4, OpenCV camera axes, local frame).
+
+        ``T_ref_from_row`` (H, 4, 4): a rolling shutter, each row cast from its own pose in the camera's frame
+        (``camera_shader``'s rows): its depth planar and its normals in that row's frame, as the Blender session
+        makes them."""
         rays = self.rays(intr)
         H, W = intr.height, intr.width
         flat = rays.reshape(-1, 3)
         T = np.asarray(T_local_from_cam, dtype=np.float64)
-        step = BAND_ROWS * W
-        bands = list(self._pool.map(lambda s: self._band(flat[s : s + step], T, normals), range(0, H * W, step)))
+        if T_ref_from_row is None:
+            step = BAND_ROWS * W
+            bands = list(self._pool.map(lambda s: self._band(flat[s : s + step], T, normals), range(0, H * W, step)))
+        else:
+            rows = np.asarray(T_ref_from_row, dtype=np.float64)
+            if rows.shape != (H, 4, 4):
+                raise ValueError(f"row poses must be ({H}, 4, 4), got {rows.shape}")
+            T_rows = T @ rows  # T_local_from_row
+
+            def band(r0: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+                parts = [self._band(rays[r], T_rows[r], normals) for r in range(r0, min(r0 + BAND_ROWS, H))]
+                normal = np.concatenate([p[2] for p in parts]) if normals else None
+                return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), normal
+
+            bands = list(self._pool.map(band, range(0, H, BAND_ROWS)))
         rgb = np.concatenate([b[0] for b in bands]).reshape(H, W, 3)
         depth = np.concatenate([b[1] for b in bands]).reshape(H, W)
         normal = np.concatenate([b[2] for b in bands]).reshape(H, W, 3) if normals else None
@@ -228,15 +290,13 @@ class HostSession:
     """The Blender session's part (``submit``, ``receive``, ``pending``, ``info``) played by the host renderer."""
 
     def __init__(self, spec: SceneSpec, log_path: Path | None = None, blender: str | None = None) -> None:
-        if spec.shading != "baked" or spec.samples != 1 or spec.faces or spec.custom_camera:
+        if spec.shading != "baked" or spec.samples != 1 or spec.faces:
             why = (
                 "lit shading"
                 if spec.shading != "baked"
                 else "more than one sample a pixel"
                 if spec.samples != 1
                 else "polygon ids (labels)"
-                if spec.faces
-                else "a rolling shutter's camera"
             )
             raise SynthgenError(f"--renderer host renders baked shading at one sample a pixel, not {why}")
         self.spec = spec
@@ -249,15 +309,15 @@ class HostSession:
     def submit(self, pose: View, row_poses: np.ndarray | None = None) -> None:
         """Queue a frame: it renders on a thread of its own (Embree and the shading loop leave the interpreter
         free), so the job prepares the next pose meanwhile, as it does while Blender renders."""
-        if row_poses is not None:
-            raise SynthgenError("--renderer host renders no rolling shutter")
         intr = pose.intrinsics or self.spec.intrinsics
         if (intr.width, intr.height) != (self.spec.intrinsics.width, self.spec.intrinsics.height):
             raise ValueError(f"a pose of {intr.width}x{intr.height} in a scene of another size")
-        self._pending.append((pose, self._runner.submit(self._render, pose, intr)))
+        self._pending.append((pose, self._runner.submit(self._render, pose, intr, row_poses)))
 
-    def _render(self, pose: View, intr: Intrinsics) -> Frame:
-        frame = self.renderer.render(intr, pose.T_local_from_cam, self.spec.normals)
+    def _render(self, pose: View, intr: Intrinsics, row_poses: np.ndarray | None) -> Frame:
+        """The frame through the job's camera (each row from its own pose under a rolling shutter) and its views
+        through the rig's other cameras (one pose each, as the Blender session renders them)."""
+        frame = self.renderer.render(intr, pose.T_local_from_cam, self.spec.normals, row_poses)
         views = {
             c.name: self.renderer.render(c.calibration, pose.T_local_from_cam @ c.T_cam0_from_cam, self.spec.normals)
             for c in self.spec.cameras
