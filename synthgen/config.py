@@ -323,8 +323,6 @@ class RenderConfig(Group):
             if self.render.samples != 1
             else f"a {Path(self.mesh).suffix or 'suffix-less'} mesh (it reads {', '.join(HOST_FORMATS)})"
             if Path(self.mesh).suffix.lower() not in HOST_FORMATS
-            else "--labels (their polygon ids come from Blender's import)"
-            if self.sensors.labels.sources
             else None
         )
         if why is not None:

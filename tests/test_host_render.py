@@ -24,6 +24,7 @@ from synthgen.config import RenderConfig
 from synthgen.dataset.codec import srgb8_of
 from synthgen.dataset.reader import open_dataset
 from synthgen.errors import SynthgenError
+from synthgen.mesh.blender import Polygons, polygon_ids
 from synthgen.mesh.surface import load_surface
 from synthgen.render.host import HostRenderer
 from tests.conftest import (
@@ -205,13 +206,11 @@ def test_what_the_host_renderer_does_not_render_is_refused_early(tmp_path, flags
     assert not (tmp_path / "out").exists()
 
 
-def test_a_glb_mesh_and_labels_are_refused(tmp_path):
+def test_a_glb_mesh_is_refused(tmp_path):
     glb = tmp_path / "site.glb"
     glb.write_bytes(b"glTF")
     with pytest.raises(SynthgenError, match=r"--renderer host does not render a \.glb mesh"):
         RenderConfig.of(mesh=str(glb), out=str(tmp_path / "o"), n=1, renderer="host").validate()
-    with pytest.raises(SynthgenError, match="--renderer host does not render --labels"):
-        RenderConfig.of(mesh=str(DEMO), out=str(tmp_path / "o"), n=1, renderer="host", labels=("x.las",)).validate()
     with pytest.raises(SynthgenError, match="--renderer must be one of cycles, host"):
         RenderConfig.of(mesh=str(DEMO), out=str(tmp_path / "o"), n=1, renderer="eevee").validate()
 
@@ -221,6 +220,34 @@ def test_the_record_names_the_host_renderer_only():
     host = RenderConfig.of(mesh=str(DEMO), out="o", n=1, renderer="host").dataset_settings()
     assert "renderer" not in cycles  # datasets of Cycles keep the record they had before the host renderer
     assert host.pop("renderer") == "host" and host == cycles
+
+
+def quad_grid(n: int, size_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, quads) of an n x n grid of quads over size_m, gently curved (no quad quite planar)."""
+    xs = np.linspace(-size_m / 2, size_m / 2, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    V = np.column_stack([X.ravel(), Y.ravel(), (0.02 * X * Y + 0.3 * np.sin(X / 3)).ravel()])
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a = idx[:-1, :-1].ravel()
+    return V, np.column_stack([a, a + 1, a + n + 2, a + n + 1])
+
+
+def test_each_triangle_finds_its_polygon_however_blender_split_it():
+    """Quads split 0-1-2 / 0-2-3 here and along the other diagonal (1-2-3 / 1-3-0) by "Blender": every triangle
+    takes its own quad's id, whichever split; a triangle of a surface Blender does not have takes none."""
+    V, quads = quad_grid(12, 24.0)
+    ours = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])  # triangle t of quad t % len(quads)
+    order = np.random.default_rng(1).permutation(len(quads))  # Blender numbers its polygons in its own order
+    theirs = np.concatenate([quads[order][:, [1, 2, 3]], quads[order][:, [1, 3, 0]]])
+    of = np.tile(np.arange(len(quads)), 2)
+    polygons = Polygons(V[theirs].astype(np.float32).astype(np.float64), of, np.zeros(len(quads), np.int64), ("m",))
+    away = V[ours[:1]] + [0.0, 0.0, 5.0]  # 5 m above the grid
+    ids = polygon_ids(np.concatenate([V[ours], away]), polygons)
+    quad_of_ours = np.tile(np.arange(len(quads)), 2)
+    position = np.empty(len(quads), np.int64)
+    position[order] = np.arange(len(quads))  # quad q is Blender's polygon position[q]
+    np.testing.assert_array_equal(ids[:-1], position[quad_of_ours] + 1)
+    assert ids[-1] == 0
 
 
 def members_sha256(root: Path) -> dict[str, str]:
@@ -322,7 +349,8 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         ang = angle_deg(c.normal[surface], h.normal[surface])
         assert np.percentile(ang, 99) < 0.01, f"{case}: normals {np.percentile(ang, 99):.4f} deg at the 99th pct"
         if which == "rolling":  # every row's own pose: the exact cast below is of one pose
-            assert c.meta == h.meta  # the same readout and motion, recorded alike
+            same = {k: v for k, v in c.meta.items() if not k.startswith("depth_")}  # depth_min_m ...: float32's
+            assert same == {k: v for k, v in h.meta.items() if not k.startswith("depth_")}  # the readout, the motion
             continue
         # Both against trimesh's float64 cast through OpenCV's rays, every 4th pixel: the host's depth is
         # float32's rounding of it; Cycles' own float32 hit is further off.
@@ -335,6 +363,36 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         assert np.percentile(host_err, 99.5) < 1e-5, f"{case}: host {np.percentile(host_err, 99.5) * 1e3:.4f} mm"
         assert host_err.max() < 1e-3  # no pixel on another surface than the exact cast's
         assert np.median(host_err) <= np.median(cycles_err) + 1e-7
+
+
+@pytest.mark.slow
+def test_host_labels_are_cycles_labels_on_a_mesh_of_quads(tmp_path):
+    """Labels by material on a mesh of (not quite planar) quads, which Blender's import splits in its own way: the
+    host's label image is Cycles' but where a pixel centre lies on an edge between two polygons, and it records
+    the same labels; its depth is the polygon's the label names (labels where depth is)."""
+    V, quads = quad_grid(24, 48.0)
+    checker = ((quads[:, 0] % 25) // 3 + (quads[:, 0] // 25) // 3) % 2  # 3 x 3-quad squares of two materials
+    lines = ["mtllib two.mtl"] + [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in V]
+    for name, which in (("grass", checker == 0), ("roof", checker == 1)):
+        lines.append(f"usemtl {name}")
+        lines += ["f " + " ".join(str(i + 1) for i in q) for q in quads[which]]
+    (tmp_path / "two.mtl").write_text("newmtl grass\nKd 0.2 0.6 0.2\nnewmtl roof\nKd 0.7 0.2 0.2\n")
+    mesh = tmp_path / "two.obj"
+    mesh.write_text("\n".join(lines) + "\n")
+    (tmp_path / "classes.yaml").write_text("grass: ground\nroof: 6\n")
+    out = {}
+    for renderer in ("cycles", "host"):
+        args = ["render", "--mesh", str(mesh), "--n", "2", "--width", "96", "--height", "72", "--altitude", "12", "20"]
+        args += ["--labels", str(tmp_path / "classes.yaml"), "--renderer", renderer, "--out", str(tmp_path / renderer)]
+        result = run_cli(*args)
+        assert result.returncode == 0, result.stderr
+        out[renderer] = sorted(open_dataset(tmp_path / renderer).iter_samples(), key=lambda s: s.key)
+    for c, h in zip(out["cycles"], out["host"]):
+        assert c.labels is not None and h.labels is not None
+        assert {2, 6} <= set(np.unique(h.labels).tolist())
+        assert (h.labels != c.labels).mean() < 0.005, (h.labels != c.labels).mean()
+        assert ((h.labels > 0) == (h.depth > 0)).all()
+        assert h.meta["labels"]["classes"] == c.meta["labels"]["classes"]
 
 
 @pytest.mark.slow  # whole jobs, several seconds each (no Blender)

@@ -44,6 +44,7 @@ def scene_spec(config: RenderConfig, mesh: Mesh, faces: bool = False, cameras: t
         custom_camera=RollingShutter.of(effects_of(config), config.seed) is not None,
         faces=faces,
         cameras=cameras,
+        mesh_sha256=mesh.sha256,
     )
 
 

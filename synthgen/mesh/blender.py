@@ -87,3 +87,47 @@ def blender_polygons(path: Path, sha256: str, local_from_file: np.ndarray) -> Po
         np.load(d / "material.npy").astype(np.int64).ravel(),
         tuple(json.loads(listing.read_text())),
     )
+
+
+def polygon_ids(triangles: np.ndarray, polygons: Polygons) -> np.ndarray:
+    """Each of ``triangles`` (F, 3, 3), the local frame, as a polygon of Blender's import: its id (F,) int64, 1-based
+    as the face AOV numbers them, 0 where none is found.
+
+    A triangle Blender made alike (a triangle face, or an n-gon split the same way) has Blender's triangle at its
+    centroid (within float32's rounding of the vertices); one split otherwise lies inside one of Blender's triangles
+    of the same polygon, so its centroid is looked for in the triangles whose centroids are nearest."""
+    from scipy.spatial import cKDTree
+
+    ids = np.zeros(len(triangles), dtype=np.int64)
+    if len(triangles) == 0 or len(polygons.polygon) == 0:
+        return ids
+    ours = triangles.mean(axis=1)
+    theirs = polygons.triangles.mean(axis=1)
+    tree = cKDTree(theirs)
+    scale = 1.0 + float(np.abs(triangles).max())
+    tolerance = 1e-6 * scale + 1e-5
+    dist, nearest = tree.query(ours)
+    same = dist <= tolerance
+    ids[same] = polygons.polygon[nearest[same]] + 1
+    rest = np.flatnonzero(~same)
+    if len(rest):
+        k = min(8, len(theirs))
+        _, near = tree.query(ours[rest], k=k)
+        near = near.reshape(len(rest), k)
+        p = ours[rest][:, None, :]
+        a, b, c = (polygons.triangles[near][:, :, j, :] for j in range(3))
+        e1, e2, rel = b - a, c - a, p - a
+        n = np.cross(e1, e2)
+        nn = np.einsum("ijk,ijk->ij", n, n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.einsum("ijk,ijk->ij", np.cross(rel, e2), n) / nn
+            v = np.einsum("ijk,ijk->ij", np.cross(e1, rel), n) / nn
+            off_plane = np.abs(np.einsum("ijk,ijk->ij", rel, n)) / np.sqrt(nn)
+        inside = (
+            (u >= -1e-6) & (v >= -1e-6) & (u + v <= 1 + 1e-6) & (off_plane <= tolerance + 0.05 * np.sqrt(np.sqrt(nn)))
+        )
+        inside &= np.isfinite(u) & np.isfinite(v)
+        first = np.argmax(inside, axis=1)  # the nearest centroid whose triangle holds it
+        found = inside[np.arange(len(rest)), first]
+        ids[rest[found]] = polygons.polygon[near[np.arange(len(rest)), first][found]] + 1
+    return ids

@@ -37,7 +37,10 @@ import numpy as np
 from synthgen.camera.model import Intrinsics
 from synthgen.dataset.codec import srgb8_of
 from synthgen.errors import SynthgenError
+from synthgen.files import file_sha256
+from synthgen.mesh.blender import blender_polygons, polygon_ids
 from synthgen.mesh.surface import Surface, load_surface
+from synthgen.render.embree import GEOM_ID, INVALID_ID, MASK, PRIM_ID, RAYHIT_WORDS, TFAR, TriangleScene, intersect1
 from synthgen.render.session import Frame, RayCache, SceneSpec, View
 
 NO_HIT = 1e10  # what Cycles' Z pass holds where a ray hits nothing
@@ -64,19 +67,38 @@ def _kernels() -> Any:
 @functools.lru_cache(maxsize=1)
 def _compile(numba: Any) -> Any:
     @numba.njit(nogil=True, cache=True, fastmath=False)
-    def aim(rays, R, origin, o32, d32):
-        """The band's rays in the local frame, as Embree takes them (float32): d = R ray, from the centre."""
+    def cast(intersect1, scene, rays, R, origin, tri):
+        """Each ray's first triangle (-1: none) by Embree: from the centre along d = R ray, both in float32 as Cycles
+        casts them; one RTCRayHit (embree.RAYHIT_WORDS, 16-byte aligned) reused ray after ray."""
+        scratch = np.empty(RAYHIT_WORDS + 16, np.float32)
+        at = ((64 - scratch.ctypes.data % 64) % 64) // 4
+        ray = scratch[at : at + RAYHIT_WORDS]
+        word = ray.view(np.uint32)
+        address = np.uint64(ray.ctypes.data)
         for i in range(rays.shape[0]):
             for k in range(3):
-                d32[i, k] = np.float32(R[k, 0] * rays[i, 0] + R[k, 1] * rays[i, 1] + R[k, 2] * rays[i, 2])
-                o32[i, k] = np.float32(origin[k])
+                ray[k] = np.float32(origin[k])
+                ray[4 + k] = np.float32(R[k, 0] * rays[i, 0] + R[k, 1] * rays[i, 1] + R[k, 2] * rays[i, 2])
+            ray[3] = 0.0  # tnear
+            ray[7] = 0.0  # time
+            ray[TFAR] = np.inf
+            word[MASK] = INVALID_ID
+            word[MASK + 1] = 0  # id
+            word[MASK + 2] = 0  # flags
+            word[PRIM_ID] = INVALID_ID
+            word[GEOM_ID] = INVALID_ID
+            intersect1(np.uint64(scene), address, np.uint64(0))
+            tri[i] = -1 if word[GEOM_ID] == INVALID_ID else np.int64(word[PRIM_ID])
 
     @numba.njit(nogil=True, cache=True, fastmath=False)
-    def shade(tri, origin, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, texels, colour8, vc, rgb,
-              depth, normal):  # fmt: skip
+    def shade(tri, origin, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, texels, colour8, vc,
+              polygon, rgb, depth, normal, face):  # fmt: skip
         with_normals = normal.shape[0] > 0
+        with_faces = face.shape[0] > 0
         for i in range(tri.shape[0]):
             t = tri[i]
+            if with_faces:  # the polygon (1-based, 0: none) of the triangle the depth is of
+                face[i] = polygon[t] if t >= 0 else 0
             if t < 0:
                 depth[i] = NO_HIT
                 for c in range(3):
@@ -187,25 +209,22 @@ def _compile(numba: Any) -> Any:
                 out[f, 10] = (n2 * e10 - n0 * e12) / nn
                 out[f, 11] = (n0 * e11 - n1 * e10) / nn
 
-    return aim, shade, planes
+    return cast, shade, planes
 
 
 class HostRenderer:
     """A surface's triangles in an Embree scene, and its look: renders frames of any camera and pose."""
 
-    def __init__(self, surface: Surface, threads: int | None = None) -> None:
-        try:
-            from embreex import mesh_construction, rtcore_scene
-        except ImportError:
-            raise SynthgenError("--renderer host needs embreex (pip install embreex)") from None
+    def __init__(self, surface: Surface, threads: int | None = None, polygons: np.ndarray | None = None) -> None:
+        """``polygons``: each triangle's polygon id (F,), 1-based as Blender's face AOV numbers them (0: none), for
+        each frame's ``face``; None: frames without it."""
         if not surface.triangles:
             raise SynthgenError("--renderer host: the mesh has no triangles")
-        self._aim, self._shade, planes = _kernels()
+        self._cast, self._shade, planes = _kernels()
+        self._intersect1 = intersect1()
         self.surface = surface
-        self._scene = rtcore_scene.EmbreeScene()
-        mesh_construction.TriangleMesh(
-            self._scene, surface.vertices.astype(np.float32), np.ascontiguousarray(surface.faces, dtype=np.int32)
-        )
+        threads = threads or cores()
+        self._scene = TriangleScene(surface.vertices, surface.faces, threads)  # and its BVH, built now
         self._plane = np.empty((surface.triangles, 12), dtype=np.float64)  # see planes(): one row a triangle
         planes(
             np.ascontiguousarray(surface.vertices, dtype=np.float64),
@@ -223,28 +242,29 @@ class HostRenderer:
         self._tex_h = np.array([t[2] if t else 1 for t in slots], dtype=np.int64)
         self._colour8 = srgb8_of(np.array([m.colour_linear for m in surface.materials]))
         self._texels = surface.texels if len(surface.texels) else np.zeros((1, 3), np.uint8)
-        self._pool = ThreadPoolExecutor(max_workers=threads or cores(), thread_name_prefix="synthgen-host")
+        if polygons is not None and len(polygons) != surface.triangles:
+            raise ValueError(f"{len(polygons)} polygon ids for {surface.triangles} triangles")
+        self.polygons = polygons
+        self._polygon = np.zeros(1, np.int64) if polygons is None else np.ascontiguousarray(polygons, dtype=np.int64)
+        self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="synthgen-host")
         self.rays = RayCache()  # the lens rays of the cameras in use
-        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))  # builds the BVH now
-        self._band(np.array([[0.0, 0.0, 1.0]]), np.eye(4), True)  # and compiles (or loads) the shading loop
+        self._band(np.array([[0.0, 0.0, 1.0]]), np.eye(4), True)  # compiles (or loads) the loops now
 
-    def _band(
-        self, rays: np.ndarray, T_local_from_cam: np.ndarray, normals: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """One band of rays (N, 3): 8-bit sRGB (N, 3), planar depth (N,) float32 and with ``normals`` unit normals
-        (N, 3) float32 in the camera's frame."""
+    def _band(self, rays: np.ndarray, T_local_from_cam: np.ndarray, normals: bool) -> tuple[np.ndarray | None, ...]:
+        """One band of rays (N, 3): 8-bit sRGB (N, 3), planar depth (N,) float32, with ``normals`` unit normals
+        (N, 3) float32 in the camera's frame, and with the renderer's ``polygons`` each ray's polygon id (N,)."""
         R, origin = np.ascontiguousarray(T_local_from_cam[:3, :3]), np.ascontiguousarray(T_local_from_cam[:3, 3])
-        o32, d32 = np.empty((len(rays), 3), np.float32), np.empty((len(rays), 3), np.float32)
-        self._aim(rays, R, origin, o32, d32)
-        tri = self._scene.run(o32, d32)
+        tri = np.empty(len(rays), dtype=np.int64)
+        self._cast(self._intersect1, self._scene.pointer, rays, R, origin, tri)
         rgb = np.empty((len(rays), 3), dtype=np.uint8)
         depth = np.empty(len(rays), dtype=np.float32)
         normal = np.empty((len(rays) if normals else 0, 3), dtype=np.float32)
+        face = np.empty(len(rays) if self.polygons is not None else 0, dtype=np.int64)
         self._shade(
             tri, origin, rays, R, self._plane, self._uv, self._material, self._mat_tex, self._tex_off, self._tex_w,
-            self._tex_h, self._texels, self._colour8, self._vc, rgb, depth, normal,
+            self._tex_h, self._texels, self._colour8, self._vc, self._polygon, rgb, depth, normal, face,
         )  # fmt: skip
-        return rgb, depth, normal if normals else None
+        return rgb, depth, normal if normals else None, face if self.polygons is not None else None
 
     def render(
         self,
@@ -271,37 +291,37 @@ class HostRenderer:
                 raise ValueError(f"row poses must be ({H}, 4, 4), got {rows.shape}")
             T_rows = T @ rows  # T_local_from_row
 
-            def band(r0: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+            def band(r0: int) -> tuple[np.ndarray | None, ...]:
                 parts = [self._band(rays[r], T_rows[r], normals) for r in range(r0, min(r0 + BAND_ROWS, H))]
-                normal = np.concatenate([p[2] for p in parts]) if normals else None
-                return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), normal
+                return tuple(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]) for k in range(4))
 
             bands = list(self._pool.map(band, range(0, H, BAND_ROWS)))
-        rgb = np.concatenate([b[0] for b in bands]).reshape(H, W, 3)
-        depth = np.concatenate([b[1] for b in bands]).reshape(H, W)
-        normal = np.concatenate([b[2] for b in bands]).reshape(H, W, 3) if normals else None
-        return Frame(rgb=rgb, depth=depth, normal=normal)
+
+        def whole(k: int, *shape: int) -> np.ndarray | None:
+            return None if bands[0][k] is None else np.concatenate([b[k] for b in bands]).reshape(H, W, *shape)
+
+        return Frame(rgb=whole(0, 3), depth=whole(1), normal=whole(2, 3), face=whole(3))  # type: ignore[arg-type]
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
+        self._scene.close()
 
 
 class HostSession:
     """The Blender session's part (``submit``, ``receive``, ``pending``, ``info``) played by the host renderer."""
 
     def __init__(self, spec: SceneSpec, log_path: Path | None = None, blender: str | None = None) -> None:
-        if spec.shading != "baked" or spec.samples != 1 or spec.faces:
-            why = (
-                "lit shading"
-                if spec.shading != "baked"
-                else "more than one sample a pixel"
-                if spec.samples != 1
-                else "polygon ids (labels)"
-            )
+        if spec.shading != "baked" or spec.samples != 1:
+            why = "lit shading" if spec.shading != "baked" else "more than one sample a pixel"
             raise SynthgenError(f"--renderer host renders baked shading at one sample a pixel, not {why}")
         self.spec = spec
         surface = load_surface(spec.mesh, spec.local_from_file)
-        self.renderer = HostRenderer(surface)
+        polygons = None
+        if spec.faces:  # Blender's polygon ids (a labels table is by them), exported once per mesh and cached
+            mesh = Path(spec.mesh)
+            exported = blender_polygons(mesh, spec.mesh_sha256 or file_sha256(mesh), spec.local_from_file)
+            polygons = polygon_ids(surface.vertices[surface.faces], exported)
+        self.renderer = HostRenderer(surface, polygons=polygons)
         self.info: dict[str, Any] = {"warnings": list(surface.warnings), "renderer": "host", "faces": surface.triangles}
         self._pending: list[tuple[View, Future[Frame]]] = []
         self._runner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synthgen-host-frames")  # frames in order

@@ -64,6 +64,7 @@ class SceneSpec:
     # A rig's other cameras (cam1 ..): each frame is rendered through each of them after its own camera (cam0),
     # from the frame's pose times the camera's mount, T_local_from_camN = T_local_from_cam0 @ T_cam0_from_camN.
     cameras: tuple[RigCamera, ...] = ()
+    mesh_sha256: str = ""  # the mesh file's as the job read it: the key of Blender's polygons (``blender_polygons``)
 
     def setup_request(self) -> dict[str, Any]:
         return {
