@@ -2,10 +2,11 @@
 docs/rendering.md's "The host renderer".
 
 The cases of tests/test_host_render.py (the demo site through a pinhole, a radtan and an equidistant lens; a
-four-material OBJ; a vertex-coloured PLY), each rendered by Cycles and by the host from the same poses at
-320 x 240 with normals. Per case: the share of RGB pixels within 2 codes (and within 0), the largest
-difference, the normals' 99th percentile angle, and the depth of each renderer against trimesh's exact float64
-cast through OpenCV's rays (every 2nd pixel; median and 99.5th percentile, mm).
+four-material OBJ; a vertex-coloured PLY; the demo through a rolling shutter; a textured GLB), each rendered by
+Cycles and by the host from the same poses at 320 x 240 with normals. Per case: the share of RGB pixels within 2
+codes (and within 0), the largest difference, the normals' 99th percentile angle, and the depth of each renderer
+against trimesh's exact float64 cast through OpenCV's rays (every 2nd pixel; median and 99.5th percentile, mm; not
+for the rolling shutter, whose rows each have a pose of their own).
 
     python benchmarks/host_equivalence.py [--n 4]
 """
@@ -24,7 +25,14 @@ sys.path.insert(0, str(REPO))
 
 from synthgen.dataset.reader import open_dataset  # noqa: E402
 from tests.conftest import grid_terrain, reference_depth, run_cli, wavy, write_ply  # noqa: E402
-from tests.test_host_render import CASES, DEMO, angle_deg, multi_material_obj  # noqa: E402
+from tests.test_host_render import (  # noqa: E402
+    CASES,
+    DEMO,
+    GLTF_FROM_WORLD,
+    angle_deg,
+    multi_material_obj,
+    textured_glb,
+)
 
 
 def main() -> None:
@@ -43,8 +51,13 @@ def main() -> None:
                 v, f = grid_terrain(80.0, 33, wavy)
                 colours = np.random.default_rng(5).integers(0, 256, (len(v), 3), dtype=np.uint8)
                 mesh = write_ply(root / "c.ply", v, f, colours)
+            elif which == "glb":
+                mesh = textured_glb(root)
             else:
                 mesh = DEMO
+            if which == "rolling":  # each row from its own pose: no exact cast of one pose to hold it to
+                (root / "rolling.yaml").write_text("readout_time_s: 0.02\nspeed_mps: 8\n")
+                flags = (*flags, "--camera-effects", str(root / "rolling.yaml"))
             got = {}
             for renderer in ("cycles", "host"):
                 cmd = ["render", "--mesh", str(mesh), "--n", str(args.n), "--width", "320", "--height", "240"]
@@ -58,18 +71,23 @@ def main() -> None:
                 diffs.append(np.abs(c.rgb.astype(int) - h.rgb.astype(int)).max(axis=-1).ravel())
                 both = (c.depth > 0) & (h.depth > 0)
                 angles.append(angle_deg(c.normal[both], h.normal[both]))
+                if which == "rolling":
+                    continue
                 size = (c.meta["width"], c.meta["height"])
                 dist = c.meta.get("distortion")
-                ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, distortion=dist, step=2)
+                turn = np.linalg.inv(GLTF_FROM_WORLD) if which == "glb" else None  # a glTF is Y-up
+                ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=2)
                 seen = np.isfinite(ref) & both[::2, ::2]
                 host_err.append(np.abs(h.depth[::2, ::2][seen] - ref[seen]))
                 cycles_err.append(np.abs(c.depth[::2, ::2][seen] - ref[seen]))
             d, a = np.concatenate(diffs), np.concatenate(angles)
-            he, ce = np.concatenate(host_err) * 1e3, np.concatenate(cycles_err) * 1e3
+            exact = ["(rows of their own)"] * 2
+            if host_err:
+                he, ce = np.concatenate(host_err) * 1e3, np.concatenate(cycles_err) * 1e3
+                exact = [f"{np.median(e):.4f} / {np.percentile(e, 99.5):.4f} mm" for e in (he, ce)]
             print(
                 f"| {case} | {100 * (d <= 2).mean():.3f} % | {100 * (d == 0).mean():.2f} % | {d.max()} | "
-                f"{np.percentile(a, 99):.4f} deg | {np.median(he):.4f} / {np.percentile(he, 99.5):.4f} mm | "
-                f"{np.median(ce):.4f} / {np.percentile(ce, 99.5):.4f} mm |",
+                f"{np.percentile(a, 99):.4f} deg | {exact[0]} | {exact[1]} |",
                 flush=True,
             )
 

@@ -190,7 +190,7 @@ def _add_render(sub: Any) -> None:
     p.add_argument(
         "--renderer",
         choices=["cycles", "host"],
-        help="cycles (default); host: baked shading of OBJ and PLY meshes cast by Embree on the host, no Blender "
+        help="cycles (default); host: baked shading of OBJ, PLY and glTF meshes cast by Embree on the host, no Blender "
         "(docs/rendering.md)",
     )
     p.add_argument("--sun-elevation", type=float, metavar="DEG", help="lit shading: sun elevation (random)")

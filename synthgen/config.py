@@ -74,7 +74,7 @@ class RenderingConfig(Group):
 
     samples: int = 1
     shading: str = "baked"
-    renderer: str = "cycles"  # cycles | host (synthgen.render.host: baked OBJ and PLY meshes, one sample a pixel)
+    renderer: str = "cycles"  # cycles | host (synthgen.render.host: baked OBJ, PLY and glTF meshes, one sample a pixel)
     sun_elevation: float | None = None  # degrees; None draws one per sample (lit shading only)
     sun_azimuth: float | None = None
     device: str = "auto"
@@ -308,7 +308,7 @@ class RenderConfig(Group):
         )
 
     def _validate_renderer(self) -> None:
-        """The host renderer makes baked shading's pixels of OBJ and PLY meshes; the rest stays Cycles'."""
+        """The host renderer makes baked shading's pixels of OBJ, PLY and glTF meshes; the rest stays Cycles'."""
         renderer = self.render.renderer
         if renderer not in RENDERERS:
             raise SynthgenError(f"--renderer must be one of {', '.join(RENDERERS)}, got {renderer!r}")

@@ -206,11 +206,43 @@ def test_what_the_host_renderer_does_not_render_is_refused_early(tmp_path, flags
     assert not (tmp_path / "out").exists()
 
 
-def test_a_glb_mesh_is_refused(tmp_path):
-    glb = tmp_path / "site.glb"
-    glb.write_bytes(b"glTF")
-    with pytest.raises(SynthgenError, match=r"--renderer host does not render a \.glb mesh"):
-        RenderConfig.of(mesh=str(glb), out=str(tmp_path / "o"), n=1, renderer="host").validate()
+def test_an_fbx_mesh_is_refused(tmp_path):
+    fbx = tmp_path / "site.fbx"
+    fbx.write_bytes(b"Kaydara FBX Binary")
+    with pytest.raises(SynthgenError, match=r"--renderer host does not render a \.fbx mesh"):
+        RenderConfig.of(mesh=str(fbx), out=str(tmp_path / "o"), n=1, renderer="host").validate()
+
+
+GLTF_FROM_WORLD = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])  # Z-up -> glTF's Y-up
+
+
+def textured_glb(tmp_path: Path) -> Path:
+    """The wavy 80 m grid as a binary glTF written by trimesh: Y-up, one texture repeating twice across it."""
+    import trimesh
+    from PIL import Image
+
+    v, f = grid_terrain(80.0, 33, wavy)
+    uv = (v[:, :2] + 40.0) / 40.0
+    visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(noise_texture(256, seed=3)))
+    mesh = trimesh.Trimesh(v @ GLTF_FROM_WORLD[:3, :3].T, f, visual=visual, process=False)
+    path = tmp_path / "site.glb"
+    mesh.export(str(path))
+    return path
+
+
+def test_a_gltf_sampler_that_clamps_is_refused(tmp_path):
+    import trimesh
+
+    files = trimesh.exchange.gltf.export_gltf(trimesh.load(str(textured_glb(tmp_path))))  # .gltf and its buffers
+    doc = json.loads(files.pop("model.gltf"))
+    doc["samplers"] = [{"wrapS": 33071, "wrapT": 33071}]  # CLAMP_TO_EDGE: Blender's EXTEND
+    for texture in doc["textures"]:
+        texture["sampler"] = 0
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    (tmp_path / "clamped.gltf").write_text(json.dumps(doc))
+    with pytest.raises(SynthgenError, match="glTF textures that repeat"):
+        load_surface(tmp_path / "clamped.gltf", np.eye(4))
     with pytest.raises(SynthgenError, match="--renderer must be one of cycles, host"):
         RenderConfig.of(mesh=str(DEMO), out=str(tmp_path / "o"), n=1, renderer="eevee").validate()
 
@@ -318,6 +350,7 @@ CASES = {
     "vertex colours (PLY)": ("ply", ()),
     # A still moving at 8 m/s read out in 20 ms: each row from its own pose, depth and normals in its frame.
     "demo, rolling shutter": ("rolling", ("--distortion-model", "radtan", "--distortion", "-0.25", "0.08", "0", "0")),
+    "glTF binary (GLB)": ("glb", ()),
 }
 
 
@@ -331,6 +364,8 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         v, f = grid_terrain(80.0, 33, wavy)
         rng = np.random.default_rng(5)
         mesh = write_ply(tmp_path / "c.ply", v, f, rng.integers(0, 256, (len(v), 3), dtype=np.uint8))
+    elif which == "glb":
+        mesh = textured_glb(tmp_path)
     else:
         mesh = DEMO
     if which == "rolling":
@@ -356,7 +391,8 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         # float32's rounding of it; Cycles' own float32 hit is further off.
         dist = c.meta.get("distortion")
         size = (c.meta["width"], c.meta["height"])
-        ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, distortion=dist, step=4)
+        turn = np.linalg.inv(GLTF_FROM_WORLD) if which == "glb" else None  # its file is Y-up
+        ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=4)
         seen = np.isfinite(ref) & surface[::4, ::4]
         host_err = np.abs(h.depth[::4, ::4][seen] - ref[seen])
         cycles_err = np.abs(c.depth[::4, ::4][seen] - ref[seen])

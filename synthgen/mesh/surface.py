@@ -30,7 +30,7 @@ from synthgen.mesh.texels import obj_indices
 
 DEFAULT_LINEAR = (0.8, 0.8, 0.8)  # a Principled BSDF's Base Color when nothing sets it
 MISSING_LINEAR = (0.5, 0.5, 0.5)  # a texture Blender could not load (the worker's GREY)
-HOST_FORMATS = (".obj", ".ply")  # what the host renderer reads (glTF, FBX and .blend: Cycles)
+HOST_FORMATS = (".obj", ".ply", ".gltf", ".glb")  # what the host renderer reads (FBX and .blend: Cycles)
 SURFACE_VERSION = 1  # of the cached geometry: bump when its parse changes
 
 
@@ -195,6 +195,89 @@ def ply_surface(path: Path, local_from_file: np.ndarray) -> Surface:
     return Surface(local, faces, uv, material, (Material("ply"),), vertex_colour_linear=corner)
 
 
+GLTF_REPEAT = 10497  # a sampler's wrapS / wrapT: REPEAT, the default (CLAMP_TO_EDGE 33071, MIRRORED_REPEAT 33648)
+
+
+def gltf_surface(path: Path, local_from_file: np.ndarray) -> Surface:
+    """A glTF's look as Blender's importer and the worker's baked materials make it: every primitive of the scene
+    with its node's transform, turned Z-up as the importer turns it ((x, y, z) -> (x, -z, y)); a primitive's
+    base colour texture (the worker bakes the texture alone, Linear, as the sampler wraps it), else its vertex
+    colours (COLOR_0, linear), else its base colour factor. UVs with v up, as Blender holds them."""
+    import trimesh
+
+    from synthgen.mesh import gltf
+
+    doc, _ = gltf.read_document(path)
+    for sampler in doc.get("samplers", []):
+        if sampler.get("wrapS", GLTF_REPEAT) != GLTF_REPEAT or sampler.get("wrapT", GLTF_REPEAT) != GLTF_REPEAT:
+            raise SynthgenError(
+                f"--renderer host renders glTF textures that repeat; {path.name} has a sampler that clamps or "
+                "mirrors them: use --renderer cycles"
+            )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = trimesh.load(str(path), force="scene", process=False)
+    parts = scene.dump() if hasattr(scene, "dump") else [scene]
+    turn = np.asarray(local_from_file, dtype=np.float64) @ gltf.WORLD_FROM_GLTF
+    vertices, faces, uvs, material, colours = [], [], [], [], []
+    materials: list[Material] = []
+    images: list[np.ndarray] = []
+    base = 0
+    any_colours = False
+    for part in parts:
+        V = np.asarray(getattr(part, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+        F = np.asarray(getattr(part, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        if not len(F):
+            continue
+        visual = getattr(part, "visual", None)
+        mat = getattr(visual, "material", None)
+        uv = getattr(visual, "uv", None)
+        texture = getattr(mat, "baseColorTexture", None)
+        factor = getattr(mat, "baseColorFactor", None)
+        corner = np.zeros((len(F), 3, 2), dtype=np.float32)
+        corner_colour = None
+        name = getattr(mat, "name", None) or f"material {len(materials)}"
+        if texture is not None and uv is not None and len(uv) == len(V):
+            rgb = np.asarray(texture.convert("RGB"), dtype=np.uint8)
+            images.append(rgb)
+            materials.append(Material(name, (-len(images), rgb.shape[1], rgb.shape[0])))  # offset set below
+            corner = np.asarray(uv, dtype=np.float32)[F]
+        else:
+            vc = getattr(visual, "vertex_colors", None) if getattr(visual, "kind", None) == "vertex" else None
+            if vc is not None and len(vc) == len(V):
+                corner_colour = np.asarray(vc, dtype=np.float32)[:, :3][F] / np.float32(255.0)
+                any_colours = True
+            r, g, b = (0.8, 0.8, 0.8) if factor is None else (float(c) / 255.0 for c in np.asarray(factor)[:3])
+            colour = (r, g, b)
+            materials.append(Material(name, None, colour))
+        vertices.append(_apply(turn, V))
+        faces.append(F + base)
+        uvs.append(corner)
+        material.append(np.full(len(F), len(materials) - 1, dtype=np.int64))
+        colours.append(corner_colour)
+        base += len(V)
+    if not faces:
+        raise SynthgenError(f"--renderer host: {path.name} has no triangles")
+    texels = np.concatenate([im.reshape(-1, 3) for im in images]) if images else np.zeros((0, 3), np.uint8)
+    offsets = np.concatenate([[0], np.cumsum([im.shape[0] * im.shape[1] for im in images])])
+    materials = [
+        m if m.texture is None else Material(m.name, (int(offsets[-m.texture[0] - 1]), m.texture[1], m.texture[2]))
+        for m in materials
+    ]
+    vertex_colour = None
+    if any_colours:
+        # A primitive without colours among ones with them shows its material's colour through the same path.
+        fill = [
+            c if c is not None else np.broadcast_to(np.float32(materials[int(m[0])].colour_linear), (len(m), 3, 3))  # type: ignore[arg-type]
+            for c, m in zip(colours, material, strict=True)
+        ]
+        vertex_colour = np.ascontiguousarray(np.concatenate(fill), dtype=np.float32)
+    return Surface(
+        np.concatenate(vertices), np.concatenate(faces), np.concatenate(uvs), np.concatenate(material),
+        tuple(materials), texels, vertex_colour,
+    )  # fmt: skip
+
+
 def load_surface(path: str | Path, local_from_file: np.ndarray) -> Surface:
     """The look of the mesh file Blender would import (``SceneSpec.mesh``), in the local frame."""
     p = Path(path)
@@ -204,4 +287,6 @@ def load_surface(path: str | Path, local_from_file: np.ndarray) -> Surface:
             f"--renderer host reads {' and '.join(s[1:].upper() for s in HOST_FORMATS)} meshes, not {p.name}: "
             "render it with --renderer cycles"
         )
+    if suffix in (".gltf", ".glb"):
+        return gltf_surface(p, local_from_file)
     return obj_surface(p, local_from_file) if suffix == ".obj" else ply_surface(p, local_from_file)
