@@ -2,7 +2,7 @@
 docs/rendering.md's "The host renderer".
 
 The cases of tests/test_host_render.py (the demo site through a pinhole, a radtan and an equidistant lens; a
-four-material OBJ; a vertex-coloured PLY; the demo through a rolling shutter; a textured GLB), each rendered by
+four-material OBJ; a vertex-coloured PLY; the demo through a rolling shutter; GLBs), each rendered by
 Cycles and by the host from the same poses at 320 x 240 with normals. Per case: the share of RGB pixels within 2
 codes (and within 0), the largest difference, the normals' 99th percentile angle, and the depth of each renderer
 against trimesh's exact float64 cast through OpenCV's rays (every 2nd pixel; median and 99.5th percentile, mm; not
@@ -51,8 +51,8 @@ def main() -> None:
                 v, f = grid_terrain(80.0, 33, wavy)
                 colours = np.random.default_rng(5).integers(0, 256, (len(v), 3), dtype=np.uint8)
                 mesh = write_ply(root / "c.ply", v, f, colours)
-            elif which == "glb":
-                mesh = textured_glb(root)
+            elif which is not None and which.startswith("glb"):
+                mesh = textured_glb(root, (which.split() + ["texture"])[1])
             else:
                 mesh = DEMO
             if which == "rolling":  # each row from its own pose: no exact cast of one pose to hold it to
@@ -75,7 +75,7 @@ def main() -> None:
                     continue
                 size = (c.meta["width"], c.meta["height"])
                 dist = c.meta.get("distortion")
-                turn = np.linalg.inv(GLTF_FROM_WORLD) if which == "glb" else None  # a glTF is Y-up
+                turn = np.linalg.inv(GLTF_FROM_WORLD) if str(which).startswith("glb") else None  # a glTF is Y-up
                 ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=2)
                 seen = np.isfinite(ref) & both[::2, ::2]
                 host_err.append(np.abs(h.depth[::2, ::2][seen] - ref[seen]))

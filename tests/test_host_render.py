@@ -216,16 +216,25 @@ def test_an_fbx_mesh_is_refused(tmp_path):
 GLTF_FROM_WORLD = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])  # Z-up -> glTF's Y-up
 
 
-def textured_glb(tmp_path: Path) -> Path:
-    """The wavy 80 m grid as a binary glTF written by trimesh: Y-up, one texture repeating twice across it."""
+def textured_glb(tmp_path: Path, look: str = "texture") -> Path:
+    """The wavy 80 m grid as a binary glTF written by trimesh, Y-up: one texture repeating twice across it
+    ("texture"), random vertex colours (COLOR_0, "colours") or a base colour factor alone ("colour")."""
     import trimesh
     from PIL import Image
 
     v, f = grid_terrain(80.0, 33, wavy)
-    uv = (v[:, :2] + 40.0) / 40.0
-    visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(noise_texture(256, seed=3)))
-    mesh = trimesh.Trimesh(v @ GLTF_FROM_WORLD[:3, :3].T, f, visual=visual, process=False)
-    path = tmp_path / "site.glb"
+    mesh = trimesh.Trimesh(v @ GLTF_FROM_WORLD[:3, :3].T, f, process=False)
+    if look == "texture":
+        uv = (v[:, :2] + 40.0) / 40.0
+        mesh.visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(noise_texture(256, seed=3)))
+    elif look == "colours":
+        colours = np.random.default_rng(5).integers(0, 256, (len(v), 4), dtype=np.uint8)
+        colours[:, 3] = 255
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=colours)
+    else:
+        material = trimesh.visual.material.PBRMaterial(baseColorFactor=[0.2, 0.5, 0.05, 1.0])
+        mesh.visual = trimesh.visual.TextureVisuals(material=material)
+    path = tmp_path / f"site-{look}.glb"
     mesh.export(str(path))
     return path
 
@@ -351,6 +360,8 @@ CASES = {
     # A still moving at 8 m/s read out in 20 ms: each row from its own pose, depth and normals in its frame.
     "demo, rolling shutter": ("rolling", ("--distortion-model", "radtan", "--distortion", "-0.25", "0.08", "0", "0")),
     "glTF binary (GLB)": ("glb", ()),
+    "glTF, vertex colours": ("glb colours", ()),
+    "glTF, a base colour": ("glb colour", ()),
 }
 
 
@@ -364,8 +375,8 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         v, f = grid_terrain(80.0, 33, wavy)
         rng = np.random.default_rng(5)
         mesh = write_ply(tmp_path / "c.ply", v, f, rng.integers(0, 256, (len(v), 3), dtype=np.uint8))
-    elif which == "glb":
-        mesh = textured_glb(tmp_path)
+    elif which is not None and which.startswith("glb"):
+        mesh = textured_glb(tmp_path, (which.split() + ["texture"])[1])
     else:
         mesh = DEMO
     if which == "rolling":
@@ -391,7 +402,7 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         # float32's rounding of it; Cycles' own float32 hit is further off.
         dist = c.meta.get("distortion")
         size = (c.meta["width"], c.meta["height"])
-        turn = np.linalg.inv(GLTF_FROM_WORLD) if which == "glb" else None  # its file is Y-up
+        turn = np.linalg.inv(GLTF_FROM_WORLD) if str(which).startswith("glb") else None  # its file is Y-up
         ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=4)
         seen = np.isfinite(ref) & surface[::4, ::4]
         host_err = np.abs(h.depth[::4, ::4][seen] - ref[seen])
