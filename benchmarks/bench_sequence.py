@@ -116,7 +116,7 @@ def configs(
     seq = dict(trajectory="random", sequences=sequences, frames=frames, rate=20.0)
     return {
         "stills": base,
-        "sequence": dataclasses.replace(base, **seq),
+        "sequence": base.replace(**seq),
         FLOW: base.replace(**seq, outputs=("rgb", "depth", "flow")),
     }
 
