@@ -130,6 +130,62 @@ def test_labels_are_the_faces_of_the_depth_through_a_distorted_lens(site, tmp_pa
         assert (edge[differ] < 1e-3).all()
 
 
+def pentagon_grid(path: Path, n: int = 8, size_m: float = 24.0) -> float:
+    """An OBJ of n x n pentagons over a gently curved grid: each cell's square with one more vertex on its lower
+    edge, off its midpoint, so each polygon covers its cell exactly (seen from above). The host's loader splits a
+    pentagon as a fan from its first vertex; Blender splits it its own way (none of its triangles is the host's).
+    Returns the cell's size."""
+    step = size_m / n
+    rng = np.random.default_rng(0)
+    lines = []
+    for j in range(n):
+        for i in range(n):
+            x0, y0 = -size_m / 2 + i * step, -size_m / 2 + j * step
+            t = 0.3 + 0.4 * rng.random()
+            for x, y in ((x0, y0), (x0 + t * step, y0), (x0 + step, y0), (x0 + step, y0 + step), (x0, y0 + step)):
+                lines.append(f"v {x:.6f} {y:.6f} {0.4 * np.sin(x / 5.0) + 0.3 * np.cos(y / 4.0):.6f}")
+    base = 1
+    for _ in range(n * n):
+        lines.append("f " + " ".join(str(base + k) for k in range(5)))
+        base += 5
+    path.write_text("\n".join(lines) + "\n")
+    return step
+
+
+@pytest.mark.slow
+def test_polygons_blender_splits_its_own_way_get_their_class(tmp_path):
+    """Pentagons, which Blender triangulates otherwise than the host: a class per pentagon given per triangle (a
+    .npy over the host's triangles) labels every pixel on it, held to the cell an independent trimesh cast hits
+    (the face table once matched only polygons whose first triangle was the host's, and left these unlabelled)."""
+    n, size_m = 10, 40.0
+    step = pentagon_grid(tmp_path / "penta.obj", n, size_m)
+    mesh = load_mesh(tmp_path / "penta.obj")
+    assert len(mesh.faces) == 3 * n * n
+    per_polygon = np.random.default_rng(5).integers(1, 20, n * n)
+    np.save(tmp_path / "classes.npy", np.repeat(per_polygon, 3))  # the host's fan: 3 triangles a pentagon, in order
+    out = tmp_path / "out"
+    r = run_cli(
+        "render", "--mesh", str(tmp_path / "penta.obj"), "--n", "2", "--width", "160", "--height", "120",
+        "--seed", "3", "--labels", str(tmp_path / "classes.npy"), "--altitude", "4", "8", "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert verify(out) == ([], 2)
+    for s in open_dataset(out).iter_samples():
+        face, _, _, hit = reference_faces(tmp_path / "penta.obj", s.meta, points=True)
+        seen = face >= 0
+        i = np.floor((hit[..., 0] + size_m / 2) / step)
+        j = np.floor((hit[..., 1] + size_m / 2) / step)
+        cell = np.where(seen, np.clip(j, 0, n - 1) * n + np.clip(i, 0, n - 1), 0).astype(int)
+        expect = np.where(seen, per_polygon[cell], 0)
+        fx = (hit[..., 0] + size_m / 2) / step
+        fy = (hit[..., 1] + size_m / 2) / step
+        border = seen & (np.minimum(np.abs(fx - np.round(fx)), np.abs(fy - np.round(fy))) < 0.02)
+        assert seen.mean() > 0.5
+        assert (s.labels[seen] > 0).all()  # every pixel on the mesh has a class
+        differ = (s.labels != expect) & ~border
+        assert not differ.any(), differ.mean()
+
+
 @pytest.mark.slow
 def test_point_cloud_then_footprints_with_instances(site, tmp_path):
     """A twin-free stills job of an ODM-like project: the LAZ in absolute UTM (placed by coords.txt's origin) labels

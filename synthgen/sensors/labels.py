@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     from synthgen.sensors.context import JobFacts
     from synthgen.sensors.rig import Capture
 
-LABELS_VERSION = 1  # of the face table's computation (its cache key)
+LABELS_VERSION = 2  # of the face table's computation (its cache key)
 TOLERANCE_M = 0.5  # --label-tolerance's default: how far off a triangle's plane a point may lie
 FOOTPRINT_RING_M = 3.0  # the ring around a footprint whose triangles give the ground's height
 FOOTPRINT_MIN_HEIGHT_M = 1.0  # how far above that ground a triangle must stand to take the footprint's class
@@ -633,11 +633,16 @@ def _face_array(values: np.ndarray, faces: int, path: Path) -> tuple[np.ndarray,
 
 
 def _polygon_triangles(mesh: Mesh, polygons: Any) -> np.ndarray:
-    """For each Blender polygon, the host's triangle it is (its first triangle's nearest centroid; -1 where none
-    lies within a micrometre per metre of the mesh's size)."""
+    """For each Blender polygon, the host's triangle it is: the host triangle at its first triangle's centroid
+    (within a micrometre per metre of the mesh's size); where there is none (Blender split a quad or an n-gon
+    along another diagonal than the host's loader), the first host triangle that lies in that polygon
+    (``synthgen.mesh.blender.polygon_ids``); -1 where neither is found."""
     from scipy.spatial import cKDTree
 
-    host = _centroids(mesh.vertices[mesh.faces])
+    from synthgen.mesh.blender import polygon_ids
+
+    triangles = mesh.vertices[mesh.faces]
+    host = _centroids(triangles)
     P = polygons.count
     out = np.full(P, -1, dtype=np.int64)
     if len(host) == 0 or len(polygons.polygon) == 0:
@@ -648,6 +653,12 @@ def _polygon_triangles(mesh: Mesh, polygons: Any) -> np.ndarray:
     scale = 1.0 + float(np.abs(mesh.vertices).max())
     ok = dist <= 1e-6 * scale + 1e-5
     out[which[ok]] = nearest[ok]
+    if (out < 0).any():
+        ids = polygon_ids(triangles, polygons)  # 1-based, 0: none
+        inside = np.flatnonzero(ids > 0)
+        polygon, first_triangle = np.unique(ids[inside] - 1, return_index=True)
+        missing = out[polygon] < 0
+        out[polygon[missing]] = inside[first_triangle[missing]]
     return out
 
 
