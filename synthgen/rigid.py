@@ -23,3 +23,27 @@ def check_rigid(T: Any, what: str) -> np.ndarray:
             f"{what} must be a rigid transform: a rotation (orthonormal, det +1), a translation and a last row 0 0 0 1"
         )
     return T
+
+
+def T_world_from_local(offset_m: Any) -> np.ndarray:
+    """The mesh's local frame in the world: the world's axes, its origin at ``offset_m`` (3,) in world coordinates
+    (a mesh is loaded re-centred by ``Mesh.offset``; poses are cast in the local frame, recorded in the world)."""
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(offset_m, dtype=np.float64)
+    return T
+
+
+def world_pose(T_local_from_x: np.ndarray, offset_m: Any) -> np.ndarray:
+    """``T_world_from_local(offset_m) @ T_local_from_x``, a new float64 4x4: a pose in the mesh's local frame,
+    in the world's coordinates (only its translation moves)."""
+    T = np.array(T_local_from_x, dtype=np.float64)
+    T[:3, 3] += offset_m
+    return T
+
+
+def local_pose(T_world_from_x: np.ndarray, offset_m: Any) -> np.ndarray:
+    """``inv(T_world_from_local(offset_m)) @ T_world_from_x``, a new float64 4x4: a recorded pose back in the mesh's
+    local frame."""
+    T = np.array(T_world_from_x, dtype=np.float64)
+    T[:3, 3] -= offset_m
+    return T

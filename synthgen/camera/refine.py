@@ -39,6 +39,7 @@ import numpy as np
 from synthgen.camera.alignment import Alignment
 from synthgen.camera.model import Intrinsics, rays_through
 from synthgen.errors import SynthgenError
+from synthgen.rigid import world_pose
 
 REFINE_MAX = (1.0, 2.0)  # --refine-max's default: metres, degrees
 RATIO = 0.8  # Lowe's ratio test
@@ -363,8 +364,7 @@ class Refinement:
 
     def record(self, offset: np.ndarray) -> dict[str, object]:
         """What a sample's JSON holds of it: the SfM pose, the correction, inliers, before and after."""
-        T_sfm = self.T_sfm.copy()
-        T_sfm[:3, 3] += offset
+        T_sfm = world_pose(self.T_sfm, offset)
         kept = self.rounds[self.kept]
         moved_m, moved_deg = pose_change(kept.T_local_from_cam, self.T_sfm)
         return {

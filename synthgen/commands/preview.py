@@ -63,6 +63,7 @@ from synthgen.poses.source import configured
 from synthgen.poses.stills import PoseSearch
 from synthgen.poses.twin import TwinSource
 from synthgen.render.session import View
+from synthgen.rigid import world_pose
 from synthgen.sensors.flow import VALID, flow_to_color
 from synthgen.sensors.lidar import project as project_lidar
 from synthgen.sensors.plugins import load_recorded
@@ -104,8 +105,7 @@ class PoseRow:
     @classmethod
     def from_pose(cls, pose: Pose, offset: np.ndarray) -> PoseRow:
         """A sampled pose is in the mesh's local frame; the map, like the samples' JSON, is in the world."""
-        T = pose.T_local_from_cam.copy()
-        T[:3, 3] += offset
+        T = world_pose(pose.T_local_from_cam, offset)
         return cls(T, pose.altitude_m, pose.tilt_x_deg, pose.tilt_y_deg, pose.off_nadir_deg)
 
 
@@ -822,8 +822,7 @@ def dry_run_flight(config: RenderConfig, png: str | Path) -> dict[str, Any]:
     metas = []
     for i in range(config.n):
         pose = source.first(i)
-        T = pose.T_local_from_cam.copy()
-        T[:3, 3] += mesh.offset
+        T = world_pose(pose.T_local_from_cam, mesh.offset)
         hits = np.isfinite(grid_depths(source.caster, pose.intrinsics, [pose]))
         metas.append({"T_world_from_cam": T.tolist(), "valid_fraction": float(hits.mean()), "alignment": None})
     title = (

@@ -484,36 +484,29 @@ RIG_ROWS: tuple[Channel, ...] = tuple(
     _rig_row(n, m) for n in range(1, RIG_CAMERAS) for m in MEMBERS if m.name in RIG_CHANNELS
 )
 # A rig's stereo pair (``--stereo A B``): its rectified images and their disparity (``synthgen.sensors.stereo``).
+_STEREO_LEFT = Channel(
+    "stereo.left",
+    "stereo.left.png",
+    decode_png,
+    _image,
+    False,
+    "the stereo pair's rectified left image, 8-bit sRGB (a pinhole render of the rectified camera)",
+    encode=encode_png,
+    source="render:Combined through the rectified left camera (cv2.stereoRectify's R1, P1)",
+    asked_by="--rig FILE --stereo A B",
+    flip_horizontal=MIRROR,
+    resize=BICUBIC,
+    feature=IMAGE,
+    camera="stereo",
+)
 STEREO_ROWS: tuple[Channel, ...] = (
-    Channel(
-        "stereo.left",
-        "stereo.left.png",
-        decode_png,
-        _image,
-        False,
-        "the stereo pair's rectified left image, 8-bit sRGB (a pinhole render of the rectified camera)",
-        encode=encode_png,
-        source="render:Combined through the rectified left camera (cv2.stereoRectify's R1, P1)",
-        asked_by="--rig FILE --stereo A B",
-        flip_horizontal=MIRROR,
-        resize=BICUBIC,
-        feature=IMAGE,
-        camera="stereo",
-    ),
-    Channel(
-        "stereo.right",
-        "stereo.right.png",
-        decode_png,
-        _image,
-        False,
-        "the stereo pair's rectified right image, 8-bit sRGB",
-        encode=encode_png,
+    _STEREO_LEFT,
+    dataclasses.replace(  # the right image: the left's row but for its name, file and source
+        _STEREO_LEFT,
+        name="stereo.right",
+        suffix="stereo.right.png",
+        about="the stereo pair's rectified right image, 8-bit sRGB",
         source="render:Combined through the rectified right camera (cv2.stereoRectify's R2, P2)",
-        asked_by="--rig FILE --stereo A B",
-        flip_horizontal=MIRROR,
-        resize=BICUBIC,
-        feature=IMAGE,
-        camera="stereo",
     ),
     Channel(
         "stereo.disparity",

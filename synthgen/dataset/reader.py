@@ -24,8 +24,24 @@ FORMAT_VERSION = 2  # written; 2: depth channel Y (was Z in 1, which OpenCV read
 READ_FORMAT_VERSIONS = (1, 2)
 
 
+class _Camera:
+    """What a sample's JSON (or a rig camera's entry in it) says of its camera, as arrays."""
+
+    meta: dict[str, Any]
+
+    @property
+    def K(self) -> np.ndarray:
+        """The 3 x 3 camera matrix (OpenCV's)."""
+        return np.asarray(self.meta["K"], dtype=np.float64)
+
+    @property
+    def T_world_from_cam(self) -> np.ndarray:
+        """The camera's pose: OpenCV camera frame (x right, y down, z forward) to the world's."""
+        return np.asarray(self.meta["T_world_from_cam"], dtype=np.float64)
+
+
 @dataclass(frozen=True)
-class Sample:
+class Sample(_Camera):
     """One decoded sample: RGB, planar depth in metres, its metadata (the ``<key>.json``), and the
     members a job may add (see ``members.MEMBERS``), None where the sample has none. A field per channel,
     named as its row (``tests/test_channels.py`` checks the fields against the table)."""
@@ -76,20 +92,12 @@ class Sample:
             )
         return views
 
-    @property
-    def K(self) -> np.ndarray:
-        return np.asarray(self.meta["K"], dtype=np.float64)
-
-    @property
-    def T_world_from_cam(self) -> np.ndarray:
-        return np.asarray(self.meta["T_world_from_cam"], dtype=np.float64)
-
 
 FIELDS = frozenset(f.name for f in fields(Sample)) - {"key", "extra"}
 
 
 @dataclass(frozen=True)
-class CameraView:
+class CameraView(_Camera):
     """One camera's part of a sample: its images and what the JSON says of it (size, ``K``, ``distortion``,
     ``T_world_from_cam``; a rig camera's also ``T_cam0_from_cam``)."""
 
@@ -98,14 +106,6 @@ class CameraView:
     depth: np.ndarray
     normal: np.ndarray | None
     meta: dict[str, Any]
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.asarray(self.meta["K"], dtype=np.float64)
-
-    @property
-    def T_world_from_cam(self) -> np.ndarray:
-        return np.asarray(self.meta["T_world_from_cam"], dtype=np.float64)
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:

@@ -37,6 +37,7 @@ from synthgen.poses.gsd import gsd_of
 from synthgen.poses.sfm import Placement, Reconstruction, Shot, read_poses
 from synthgen.poses.sfm.common import PHOTO_FORMATS, PhotoLookup
 from synthgen.render.session import Frame
+from synthgen.rigid import local_pose
 from synthgen.sensors.rig import Capture, Rig, twin_distribution, twin_meta
 
 SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 45.0, 180.0  # lit shading of a flight without a sun setting
@@ -256,8 +257,7 @@ class TwinSource:
 
     def first(self, index: int) -> ShotPose:
         shot = self.shots[index]
-        T = np.array(shot.T_world_from_cam, dtype=np.float64)
-        T[:3, 3] -= self.offset
+        T = local_pose(shot.T_world_from_cam, self.offset)
         return ShotPose(index, 0, T, self.sun, shot, self.cameras[index])
 
     def row_poses(self, pose: ShotPose) -> np.ndarray | None:

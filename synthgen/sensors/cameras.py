@@ -22,6 +22,7 @@ import numpy as np
 from synthgen.camera.model import Intrinsics
 from synthgen.camera.rig import RigCamera, load_rig
 from synthgen.errors import SynthgenError
+from synthgen.rigid import world_pose
 from synthgen.settings import Group
 
 if TYPE_CHECKING:
@@ -132,8 +133,7 @@ class RigCameras:
             values[f"{camera.name}.depth.exr"] = view.depth if capture.sequence is None else surface_depth(view.depth)
             if view.normal is not None:
                 values[f"{camera.name}.normal.exr"] = view.normal
-            T_world_from_cam = capture.T_local_from_cam @ camera.T_cam0_from_cam
-            T_world_from_cam[:3, 3] += offset
+            T_world_from_cam = world_pose(capture.T_local_from_cam @ camera.T_cam0_from_cam, offset)
             entry.append(
                 {
                     "name": camera.name,

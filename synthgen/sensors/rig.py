@@ -25,6 +25,7 @@ from synthgen.camera.rig import RigCamera
 from synthgen.camera.visibility import surface_depth
 from synthgen.dataset.members import encoded
 from synthgen.render.session import Frame
+from synthgen.rigid import world_pose
 
 if TYPE_CHECKING:
     from synthgen.camera.trajectory import Trajectory
@@ -215,8 +216,7 @@ class Rejections:
 
 def camera_meta(index: int, intr: Intrinsics, T_local_from_cam: np.ndarray, offset: np.ndarray) -> dict[str, Any]:
     """What every sample's JSON says of its camera; the pose goes back to the mesh's own (world) coordinates."""
-    T = T_local_from_cam.copy()
-    T[:3, 3] += offset
+    T = world_pose(T_local_from_cam, offset)
     return {
         "index": index,
         "width": intr.width,

@@ -22,6 +22,7 @@ import numpy as np
 from synthgen.camera.model import NO_DISTORTION, Intrinsics
 from synthgen.camera.rig import RigCamera
 from synthgen.errors import SynthgenError
+from synthgen.rigid import world_pose
 from synthgen.settings import Group
 
 if TYPE_CHECKING:
@@ -190,9 +191,7 @@ class StereoPair:
         offset = np.zeros(3) if capture.offset is None else capture.offset
         poses = {}
         for name, T in (("T_world_from_left", r.T_cam0_from_left), ("T_world_from_right", r.T_cam0_from_right)):
-            T_world = capture.T_local_from_cam @ T
-            T_world[:3, 3] += offset
-            poses[name] = T_world.tolist()
+            poses[name] = world_pose(capture.T_local_from_cam @ T, offset).tolist()
         entry = {
             "pair": list(r.pair),
             "width": r.camera.width,
