@@ -69,3 +69,20 @@ def test_inspect_text_warns_when_the_default_altitude_cannot_fit(tmp_path):
     assert "lower --altitude MAX" in r.stdout
     bad = run_cli("inspect", "--mesh", str(tmp_path / "none.obj"))
     assert bad.returncode == 1 and bad.stderr.startswith("synthgen: error:") and "Traceback" not in bad.stderr
+
+
+def test_inspect_takes_the_mesh_as_its_argument(tmp_path):
+    """``synthgen inspect MESH``, as a newcomer types it, reports as ``--mesh MESH`` does; no mesh, or two
+    different ones, is one line."""
+    from tests.conftest import cli_in_process
+
+    v, f = grid_terrain(60.0, 31)
+    path = write_textured_obj(tmp_path / "p.obj", v, f, noise_texture(32))
+    plain = cli_in_process("inspect", str(path), "--json")
+    assert plain.returncode == 0, plain.stderr
+    assert plain.stdout == cli_in_process("inspect", "--mesh", str(path), "--json").stdout
+    assert cli_in_process("inspect", str(path), "--mesh", str(path), "--json").stdout == plain.stdout
+    for args in ((), (str(path), "--mesh", str(tmp_path / "q.obj"))):
+        bad = cli_in_process("inspect", *args)
+        assert bad.returncode == 1 and "inspect takes one mesh" in bad.stderr, bad.stderr
+        assert bad.stderr.count("\n") == 1

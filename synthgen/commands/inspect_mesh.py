@@ -18,6 +18,7 @@ import numpy as np
 from synthgen.camera.model import Intrinsics
 from synthgen.commands.footprint import Footprint, footprint, max_full_view_altitude
 from synthgen.config import RenderConfig
+from synthgen.errors import SynthgenError
 from synthgen.mesh import gltf, obj, ply
 from synthgen.mesh.georef import RECENTRE_ABOVE_M
 from synthgen.mesh.load import FORMATS, Mesh, load_mesh
@@ -192,7 +193,11 @@ def write_png(path: Path, fp: Footprint, mesh: Mesh, report: dict[str, Any], int
 
 
 def run(args: argparse.Namespace) -> int:
-    mesh = load_mesh(args.mesh, args.up_axis)
+    given = [m for m in (args.mesh_file, args.mesh) if m is not None]
+    if not given or (len(given) == 2 and given[0] != given[1]):
+        what = "no mesh" if not given else f"two meshes ({given[0]} and --mesh {given[1]})"
+        raise SynthgenError(f"inspect takes one mesh, got {what}: synthgen inspect MESH")
+    mesh = load_mesh(given[0], args.up_axis)
     intr = camera_of(args.width, args.height)
     fp = footprint(RayCaster(mesh.vertices, mesh.faces), mesh.bounds)
     report = inspect_mesh(mesh, fp, intr, args.tilt, args.clean)
@@ -215,7 +220,8 @@ def register(subparsers: Any) -> None:
         description="Report a mesh's size, materials, textures, bounds, recentring offset, "
         "footprint, holes and the altitude range at which a full view fits.",
     )
-    p.add_argument("--mesh", required=True, metavar="PATH", help="mesh file (" + ", ".join(FORMATS) + ")")
+    p.add_argument("mesh_file", nargs="?", metavar="MESH", help="mesh file (" + ", ".join(FORMATS) + "), or --mesh")
+    p.add_argument("--mesh", metavar="PATH", help="mesh file, as render takes it")
     p.add_argument("--up-axis", choices=["z", "y"], default="z", help="OBJ/PLY up axis (default z)")
     p.add_argument("--width", type=int, default=640, metavar="W", help="image width of the paper's camera (640)")
     p.add_argument("--height", type=int, default=480, metavar="H", help="image height (480)")
