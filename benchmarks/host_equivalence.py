@@ -31,6 +31,7 @@ from tests.test_host_render import (  # noqa: E402
     GLTF_FROM_WORLD,
     angle_deg,
     multi_material_obj,
+    sampled_gltf,
     textured_glb,
 )
 
@@ -38,11 +39,14 @@ from tests.test_host_render import (  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=4)
+    ap.add_argument("--cases", nargs="*", metavar="WORD", help="only the cases whose name holds one of these words")
     args = ap.parse_args()
     print("| case | RGB within 2 codes | equal | largest | normals p99 | depth vs exact, host | Cycles |")
     print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for case, (which, flags) in CASES.items():
+            if args.cases and not any(word in case for word in args.cases):
+                continue
             root = Path(tmp) / case.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "")
             root.mkdir()
             if which == "multi":
@@ -53,6 +57,8 @@ def main() -> None:
                 mesh = write_ply(root / "c.ply", v, f, colours)
             elif which is not None and which.startswith("glb"):
                 mesh = textured_glb(root, (which.split() + ["texture"])[1])
+            elif which is not None and which.startswith("gltf"):
+                mesh = sampled_gltf(root, which.split()[1])
             else:
                 mesh = DEMO
             if which == "rolling":  # each row from its own pose: no exact cast of one pose to hold it to
@@ -75,7 +81,7 @@ def main() -> None:
                     continue
                 size = (c.meta["width"], c.meta["height"])
                 dist = c.meta.get("distortion")
-                turn = np.linalg.inv(GLTF_FROM_WORLD) if str(which).startswith("glb") else None  # a glTF is Y-up
+                turn = np.linalg.inv(GLTF_FROM_WORLD) if str(which).startswith("gl") else None  # a glTF is Y-up
                 ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=2)
                 seen = np.isfinite(ref) & both[::2, ::2]
                 host_err.append(np.abs(h.depth[::2, ::2][seen] - ref[seen]))

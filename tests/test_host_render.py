@@ -239,19 +239,42 @@ def textured_glb(tmp_path: Path, look: str = "texture") -> Path:
     return path
 
 
-def test_a_gltf_sampler_that_clamps_is_refused(tmp_path):
+GLTF_WRAP = {"repeat": 10497, "extend": 33071, "mirror": 33648}  # glTF's REPEAT, CLAMP_TO_EDGE, MIRRORED_REPEAT
+
+
+def sampled_gltf(tmp_path: Path, wrap_s: str, wrap_t: str | None = None) -> Path:
+    """``textured_glb``'s site as a .gltf beside its buffers, its texture (UVs over 0..2) through a sampler that
+    wraps ``wrap_s`` across and ``wrap_t`` (default: the same) up: Blender's importer makes them its image
+    node's extension (EXTEND for a clamp)."""
     import trimesh
 
     files = trimesh.exchange.gltf.export_gltf(trimesh.load(str(textured_glb(tmp_path))))  # .gltf and its buffers
     doc = json.loads(files.pop("model.gltf"))
-    doc["samplers"] = [{"wrapS": 33071, "wrapT": 33071}]  # CLAMP_TO_EDGE: Blender's EXTEND
+    doc["samplers"] = [{"wrapS": GLTF_WRAP[wrap_s], "wrapT": GLTF_WRAP[wrap_t or wrap_s]}]
     for texture in doc["textures"]:
         texture["sampler"] = 0
     for name, data in files.items():
         (tmp_path / name).write_bytes(data)
-    (tmp_path / "clamped.gltf").write_text(json.dumps(doc))
-    with pytest.raises(SynthgenError, match="glTF textures that repeat"):
-        load_surface(tmp_path / "clamped.gltf", np.eye(4))
+    path = tmp_path / f"sampled-{wrap_s}-{wrap_t or wrap_s}.gltf"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_gltf_samplers_give_their_extension_or_a_line(tmp_path):
+    """A sampler that clamps or mirrors both axes gives the texture Blender's EXTEND or MIRROR; one that wraps its
+    axes differently, or textures that wrap in two ways, are refused in one line."""
+    for wrap in ("repeat", "extend", "mirror"):
+        surface = load_surface(sampled_gltf(tmp_path, wrap), np.eye(4))
+        assert {m.wrap for m in surface.materials if m.texture is not None} == {wrap}
+    with pytest.raises(SynthgenError, match="wrap both axes alike"):
+        load_surface(sampled_gltf(tmp_path, "extend", "repeat"), np.eye(4))
+    path = sampled_gltf(tmp_path, "mirror")
+    doc = json.loads(path.read_text())
+    doc["samplers"].append({"wrapS": GLTF_WRAP["extend"], "wrapT": GLTF_WRAP["extend"]})
+    doc["textures"].append({**doc["textures"][0], "sampler": 1})
+    (tmp_path / "two.gltf").write_text(json.dumps(doc))
+    with pytest.raises(SynthgenError, match=r"all wrap alike; two.gltf's wrap in 2 ways \(extend, mirror\)"):
+        load_surface(tmp_path / "two.gltf", np.eye(4))
     with pytest.raises(SynthgenError, match="--renderer must be one of cycles, host"):
         RenderConfig.of(mesh=str(DEMO), out=str(tmp_path / "o"), n=1, renderer="eevee").validate()
 
@@ -362,6 +385,10 @@ CASES = {
     "glTF binary (GLB)": ("glb", ()),
     "glTF, vertex colours": ("glb colours", ()),
     "glTF, a base colour": ("glb colour", ()),
+    # UVs over 0..2: past 1 the texture's edge texels stretch out (a sampler's CLAMP_TO_EDGE), or it comes back
+    # mirrored (MIRRORED_REPEAT)
+    "glTF, a clamped texture": ("gltf extend", ()),
+    "glTF, a mirrored texture": ("gltf mirror", ()),
 }
 
 
@@ -377,6 +404,8 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         mesh = write_ply(tmp_path / "c.ply", v, f, rng.integers(0, 256, (len(v), 3), dtype=np.uint8))
     elif which is not None and which.startswith("glb"):
         mesh = textured_glb(tmp_path, (which.split() + ["texture"])[1])
+    elif which is not None and which.startswith("gltf"):
+        mesh = sampled_gltf(tmp_path, which.split()[1])
     else:
         mesh = DEMO
     if which == "rolling":
@@ -402,7 +431,7 @@ def test_the_host_renderer_makes_cycles_pixels(tmp_path, case):
         # float32's rounding of it; Cycles' own float32 hit is further off.
         dist = c.meta.get("distortion")
         size = (c.meta["width"], c.meta["height"])
-        turn = np.linalg.inv(GLTF_FROM_WORLD) if str(which).startswith("glb") else None  # its file is Y-up
+        turn = np.linalg.inv(GLTF_FROM_WORLD) if str(which).startswith("gl") else None  # its file is Y-up
         ref = reference_depth(mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=4)
         seen = np.isfinite(ref) & surface[::4, ::4]
         host_err = np.abs(h.depth[::4, ::4][seen] - ref[seen])

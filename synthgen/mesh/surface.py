@@ -16,6 +16,7 @@ time, so an edited MTL or texture shows at once.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +48,7 @@ class Material:
     name: str
     texture: tuple[int, int, int] | None = None  # (first texel, width, height) in ``Surface.texels``
     colour_linear: tuple[float, float, float] = DEFAULT_LINEAR
+    wrap: str = "repeat"  # the texture's extension past 0..1, one of WRAPS (Blender's REPEAT, EXTEND, MIRROR)
 
 
 @dataclass(frozen=True)
@@ -195,25 +197,48 @@ def ply_surface(path: Path, local_from_file: np.ndarray) -> Surface:
     return Surface(local, faces, uv, material, (Material("ply"),), vertex_colour_linear=corner)
 
 
-GLTF_REPEAT = 10497  # a sampler's wrapS / wrapT: REPEAT, the default (CLAMP_TO_EDGE 33071, MIRRORED_REPEAT 33648)
+WRAPS = ("repeat", "extend", "mirror")  # a texture's extensions the host renders (Blender's image node's)
+# A glTF sampler's wrapS / wrapT and the extension Blender's importer gives the image node for it
+GLTF_WRAPS = {10497: "repeat", 33071: "extend", 33648: "mirror"}  # REPEAT (the default), CLAMP_TO_EDGE, MIRRORED_REPEAT
+
+
+def _gltf_wrap(doc: dict, path: Path) -> str:
+    """The extension of the glTF's textures, as Blender's importer sets it on their image nodes: the samplers'
+    (REPEAT where a texture names none). One SynthgenError line where a sampler wraps its two axes differently
+    (the importer then builds a node chain the baked material does not keep) or the textures wrap in more than
+    one way (trimesh, which reads the primitives, does not say which texture is whose)."""
+    samplers = doc.get("samplers", [])
+    modes = set()
+    for texture in doc.get("textures", []):
+        index = texture.get("sampler")
+        sampler = samplers[index] if isinstance(index, int) and 0 <= index < len(samplers) else {}
+        s, t = (GLTF_WRAPS.get(sampler.get(k, 10497)) for k in ("wrapS", "wrapT"))
+        if s is None or s != t:
+            raise SynthgenError(
+                f"--renderer host renders glTF textures that wrap both axes alike (repeat, clamp or mirror); "
+                f"{path.name} has a sampler with wrapS {sampler.get('wrapS')} and wrapT {sampler.get('wrapT')}: "
+                "use --renderer cycles"
+            )
+        modes.add(s)
+    if len(modes) > 1:
+        raise SynthgenError(
+            f"--renderer host renders glTF textures that all wrap alike; {path.name}'s wrap in "
+            f"{len(modes)} ways ({', '.join(sorted(modes))}): use --renderer cycles"
+        )
+    return modes.pop() if modes else "repeat"
 
 
 def gltf_surface(path: Path, local_from_file: np.ndarray) -> Surface:
     """A glTF's look as Blender's importer and the worker's baked materials make it: every primitive of the scene
     with its node's transform, turned Z-up as the importer turns it ((x, y, z) -> (x, -z, y)); a primitive's
-    base colour texture (the worker bakes the texture alone, Linear, as the sampler wraps it), else its vertex
-    colours (COLOR_0, linear), else its base colour factor. UVs with v up, as Blender holds them."""
+    base colour texture (the worker bakes the texture alone, Linear, as the sampler wraps it: ``_gltf_wrap``), else
+    its vertex colours (COLOR_0, linear), else its base colour factor. UVs with v up, as Blender holds them."""
     import trimesh
 
     from synthgen.mesh import gltf
 
     doc, _ = gltf.read_document(path)
-    for sampler in doc.get("samplers", []):
-        if sampler.get("wrapS", GLTF_REPEAT) != GLTF_REPEAT or sampler.get("wrapT", GLTF_REPEAT) != GLTF_REPEAT:
-            raise SynthgenError(
-                f"--renderer host renders glTF textures that repeat; {path.name} has a sampler that clamps or "
-                "mirrors them: use --renderer cycles"
-            )
+    wrap = _gltf_wrap(doc, path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scene = trimesh.load(str(path), force="scene", process=False)
@@ -240,7 +265,7 @@ def gltf_surface(path: Path, local_from_file: np.ndarray) -> Surface:
         if texture is not None and uv is not None and len(uv) == len(V):
             rgb = np.asarray(texture.convert("RGB"), dtype=np.uint8)
             images.append(rgb)
-            materials.append(Material(name, (-len(images), rgb.shape[1], rgb.shape[0])))  # offset set below
+            materials.append(Material(name, (-len(images), rgb.shape[1], rgb.shape[0]), wrap=wrap))  # offset below
             corner = np.asarray(uv, dtype=np.float32)[F]
         else:
             vc = getattr(visual, "vertex_colors", None) if getattr(visual, "kind", None) == "vertex" else None
@@ -261,7 +286,9 @@ def gltf_surface(path: Path, local_from_file: np.ndarray) -> Surface:
     texels = np.concatenate([im.reshape(-1, 3) for im in images]) if images else np.zeros((0, 3), np.uint8)
     offsets = np.concatenate([[0], np.cumsum([im.shape[0] * im.shape[1] for im in images])])
     materials = [
-        m if m.texture is None else Material(m.name, (int(offsets[-m.texture[0] - 1]), m.texture[1], m.texture[2]))
+        m
+        if m.texture is None
+        else dataclasses.replace(m, texture=(int(offsets[-m.texture[0] - 1]), m.texture[1], m.texture[2]))
         for m in materials
     ]
     vertex_colour = None

@@ -11,7 +11,8 @@ material, zero bounces, one sample, a 0.01 px box filter), so the host can make 
   float32): within float32's rounding of the exact depth, where Cycles' own float32 hit is up to ~0.03 mm off
   at 40 m (``tests/test_host_render.py`` measures both against a float64 reference);
 - colour: the hit's UV from its barycentrics, looked up as Cycles looks up an 8-bit sRGB image (Linear
-  interpolation, REPEAT extension): bilinear between the four nearest texel centres on the bytes, texel
+  interpolation; the REPEAT extension, or a glTF sampler's EXTEND or MIRROR as Blender's importer sets them):
+  bilinear between the four nearest texel centres on the bytes, texel
   (i, j) at ((i + 0.5) / W, (j + 0.5) / H) from the image's bottom row, the result turned linear
   afterwards; vertex colours interpolated linear; a material's colour as it is. Then, as for Cycles'
   Combined pass, ``linear_to_srgb8``;
@@ -39,12 +40,13 @@ from synthgen.dataset.codec import srgb8_of
 from synthgen.errors import SynthgenError
 from synthgen.files import file_sha256
 from synthgen.mesh.blender import blender_polygons, polygon_ids
-from synthgen.mesh.surface import Surface, load_surface
+from synthgen.mesh.surface import WRAPS, Surface, load_surface
 from synthgen.render.embree import GEOM_ID, INVALID_ID, MASK, PRIM_ID, RAYHIT_WORDS, TFAR, TriangleScene, intersect1
 from synthgen.render.session import Frame, RayCache, SceneSpec, View
 
 NO_HIT = 1e10  # what Cycles' Z pass holds where a ray hits nothing
 BAND_ROWS = 32  # rows per band of work: small enough to share out, large enough to keep Embree busy
+WRAP_REPEAT, WRAP_EXTEND, WRAP_MIRROR = (WRAPS.index(w) for w in ("repeat", "extend", "mirror"))
 
 
 def cores() -> int:
@@ -91,8 +93,13 @@ def _compile(numba: Any) -> Any:
             tri[i] = -1 if word[GEOM_ID] == INVALID_ID else np.int64(word[PRIM_ID])
 
     @numba.njit(nogil=True, cache=True, fastmath=False)
-    def shade(tri, origin, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, texels, colour8, vc,
-              polygon, rgb, depth, normal, face):  # fmt: skip
+    def _mirror(x, width):  # Cycles' wrap_mirror: ... 1 0 | 0 1 ... W-1 | W-1 W-2 ...
+        m = abs(x + (1 if x < 0 else 0)) % (2 * width)
+        return 2 * width - m - 1 if m >= width else m
+
+    @numba.njit(nogil=True, cache=True, fastmath=False)
+    def shade(tri, origin, rays, R, plane, uv, material, mat_tex, tex_off, tex_w, tex_h, tex_wrap, texels, colour8,
+              vc, polygon, rgb, depth, normal, face):  # fmt: skip
         with_normals = normal.shape[0] > 0
         with_faces = face.shape[0] > 0
         for i in range(tri.shape[0]):
@@ -134,7 +141,7 @@ def _compile(numba: Any) -> Any:
                 bv += rel * plane[t, 9 + k]
             m = material[t]
             j = mat_tex[m]
-            if j >= 0:  # Cycles' Linear lookup, REPEAT: texel centres at (i + 0.5) / W from the bottom row
+            if j >= 0:  # Cycles' Linear lookup: texel centres at (i + 0.5) / W from the bottom row
                 fu = np.float32(bu)
                 fv = np.float32(bv)
                 tu = uv[t, 0] + fu * (uv[t, 2] - uv[t, 0]) + fv * (uv[t, 4] - uv[t, 0])
@@ -149,12 +156,24 @@ def _compile(numba: Any) -> Any:
                 ay = y - fy
                 x0 = int(fx)
                 y0 = int(fy)
-                if x0 < 0 or x0 >= W:  # wrapped only where it must be: a division costs what the rest does
-                    x0 %= W
-                if y0 < 0 or y0 >= H:
-                    y0 %= H
-                x1 = x0 + 1 if x0 + 1 < W else 0
-                y1 = y0 + 1 if y0 + 1 < H else 0
+                wrap = tex_wrap[m]
+                if wrap == WRAP_REPEAT:
+                    if x0 < 0 or x0 >= W:  # wrapped only where it must be: a division costs what the rest does
+                        x0 %= W
+                    if y0 < 0 or y0 >= H:
+                        y0 %= H
+                    x1 = x0 + 1 if x0 + 1 < W else 0
+                    y1 = y0 + 1 if y0 + 1 < H else 0
+                elif wrap == WRAP_EXTEND:  # Cycles' wrap_clamp of both taps
+                    x1 = min(max(x0 + 1, 0), W - 1)
+                    y1 = min(max(y0 + 1, 0), H - 1)
+                    x0 = min(max(x0, 0), W - 1)
+                    y0 = min(max(y0, 0), H - 1)
+                else:  # MIRROR: Cycles' wrap_mirror of both taps
+                    x1 = _mirror(x0 + 1, W)
+                    y1 = _mirror(y0 + 1, H)
+                    x0 = _mirror(x0, W)
+                    y0 = _mirror(y0, H)
                 r0 = tex_off[j] + (H - 1 - y0) * W  # the file's rows run from the top
                 r1 = tex_off[j] + (H - 1 - y1) * W
                 for c in range(3):
@@ -240,6 +259,7 @@ class HostRenderer:
         self._tex_off = np.array([t[0] if t else 0 for t in slots], dtype=np.int64)
         self._tex_w = np.array([t[1] if t else 1 for t in slots], dtype=np.int64)
         self._tex_h = np.array([t[2] if t else 1 for t in slots], dtype=np.int64)
+        self._tex_wrap = np.array([WRAPS.index(m.wrap) for m in surface.materials], dtype=np.int64)
         self._colour8 = srgb8_of(np.array([m.colour_linear for m in surface.materials]))
         self._texels = surface.texels if len(surface.texels) else np.zeros((1, 3), np.uint8)
         if polygons is not None and len(polygons) != surface.triangles:
@@ -262,7 +282,8 @@ class HostRenderer:
         face = np.empty(len(rays) if self.polygons is not None else 0, dtype=np.int64)
         self._shade(
             tri, origin, rays, R, self._plane, self._uv, self._material, self._mat_tex, self._tex_off, self._tex_w,
-            self._tex_h, self._texels, self._colour8, self._vc, self._polygon, rgb, depth, normal, face,
+            self._tex_h, self._tex_wrap, self._texels, self._colour8, self._vc, self._polygon, rgb, depth, normal,
+            face,
         )  # fmt: skip
         return rgb, depth, normal if normals else None, face if self.polygons is not None else None
 
