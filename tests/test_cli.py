@@ -237,7 +237,9 @@ def test_config_file_and_flags_win(tmp_path):
 
 def test_dry_run_draws_poses_and_writes_no_dataset(tmp_path):
     out, png = tmp_path / "ds", tmp_path / "poses.png"
-    result = run_cli("render", "--mesh", str(DEMO_MESH), "--n", "40", "--out", str(out), "--dry-run", "--png", str(png))
+    result = cli_in_process(
+        "render", "--mesh", str(DEMO_MESH), "--n", "40", "--out", str(out), "--dry-run", "--png", str(png)
+    )
     assert result.returncode == 0, result.stderr
     assert "dry run: 40 poses" in result.stderr and "accepted" in result.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

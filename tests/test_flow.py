@@ -213,6 +213,7 @@ def first_hit_distance(mesh: Path, origin: np.ndarray, targets: np.ndarray) -> n
     return out
 
 
+@pytest.mark.slow  # the reference: trimesh's exact cast of every pixel, 10 s
 def test_occlusion_against_a_ray_cast_from_camera_b(block_mesh):
     name = "equidistant"  # the occlusion test works in frame b's pixels, whatever the lens; the widest one
     intr = LENSES[name]
@@ -296,6 +297,7 @@ def holed_mesh(tmp_path_factory) -> Path:
     return write_textured_obj(tmp_path_factory.mktemp("holed") / "holed.obj", v, f, noise_texture())
 
 
+@pytest.mark.slow  # the reference: trimesh's exact cast of every pixel, 10 s
 def test_no_surface_through_a_hole_and_past_the_edge(holed_mesh):
     intr = LENSES["radtan"]
     Ta = pose([0.0, -10.0, 25.0], R_WORLD_FROM_NADIR_CAM @ rot_x(0.75))  # looks at the hole and past the far edge

@@ -10,7 +10,7 @@ import pytest
 
 from synthgen.camera.model import Intrinsics
 from synthgen.commands.footprint import reach_per_metre
-from tests.conftest import grid_terrain, noise_texture, run_cli, write_textured_obj
+from tests.conftest import cli_in_process, grid_terrain, noise_texture, write_textured_obj
 
 UTM = np.array([466123.37, 5160456.81, 1500.0])
 
@@ -32,7 +32,7 @@ def test_inspect_60m_patch_reports_what_fits(tmp_path):
     path = write_textured_obj(tmp_path / "patch.obj", v + UTM, f, noise_texture(32))
     (tmp_path / "patch.mtl").write_text("newmtl m\nmap_Kd lost.png\n")
     png = tmp_path / "map.png"
-    r = run_cli("inspect", "--mesh", str(path), "--json", "--png", str(png), "--clean")
+    r = cli_in_process("inspect", "--mesh", str(path), "--json", "--png", str(png), "--clean")
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     assert (rep["vertices"], rep["faces"]) == (
@@ -59,7 +59,7 @@ def test_inspect_60m_patch_reports_what_fits(tmp_path):
 def test_inspect_text_warns_when_the_default_altitude_cannot_fit(tmp_path):
     v, f = grid_terrain(60.0, 31)
     path = write_textured_obj(tmp_path / "p.obj", v, f, noise_texture(32))
-    r = run_cli("inspect", "--mesh", str(path))
+    r = cli_in_process("inspect", "--mesh", str(path))
     assert r.returncode == 0, r.stderr
     # No hole: the disc is the inscribed one, radius 30 m (less half a grid cell).
     expected = 30.0 / (np.hypot(319.5, 239.5) / (4.1439 / 4.968 * 640))
@@ -67,7 +67,7 @@ def test_inspect_text_warns_when_the_default_altitude_cannot_fit(tmp_path):
     nadir = float(line.split("fits up to ")[1].split(" m")[0])
     assert nadir == pytest.approx(expected, rel=0.01)
     assert "lower --altitude MAX" in r.stdout
-    bad = run_cli("inspect", "--mesh", str(tmp_path / "none.obj"))
+    bad = cli_in_process("inspect", "--mesh", str(tmp_path / "none.obj"))
     assert bad.returncode == 1 and bad.stderr.startswith("synthgen: error:") and "Traceback" not in bad.stderr
 
 

@@ -27,7 +27,15 @@ from synthgen.poses.stills import PoseSearch
 from synthgen.render.session import BlenderSession, planar_depth
 from synthgen.sensors.rig import Rejections
 from tests import conftest
-from tests.conftest import DEMO_MESH, DRONE_CAMERA, RIG_CAMERA, grid_terrain, run_cli, write_textured_obj
+from tests.conftest import (
+    DEMO_MESH,
+    DRONE_CAMERA,
+    RIG_CAMERA,
+    cli_in_process,
+    grid_terrain,
+    run_cli,
+    write_textured_obj,
+)
 
 # The paper's validation rig: Kannala-Brandt at 1280 x 960, binned to 640 x 480.
 RIG = RIG_CAMERA.resized(640, 480)
@@ -427,7 +435,7 @@ def test_fisheye_opencv_file_says_so(tmp_path):
 def test_flags_override_the_files_lens(tmp_path):
     path = tmp_path / "camchain.yaml"
     path.write_text(KALIBR_EQUI)
-    res = run_cli(
+    res = cli_in_process(
         "render",
         "--camera",
         str(path),
@@ -446,7 +454,7 @@ def test_flags_override_the_files_lens(tmp_path):
         str(tmp_path / "p.png"),
     )
     assert res.returncode == 0, res.stderr
-    res = run_cli(
+    res = cli_in_process(
         "render",
         "--distortion-model",
         "radtan",

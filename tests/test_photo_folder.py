@@ -21,7 +21,15 @@ from synthgen.mesh.load import load_mesh
 from synthgen.mesh.raycast import RayCaster
 from synthgen.poses.sfm import Placement, read_poses
 from synthgen.poses.sfm.photos import R_enu_from_cam_dji_gimbal, dji_tags, read_tags, xmp_packet
-from tests.conftest import grid_terrain, noise_texture, reference_depth, run_cli, wavy, write_textured_obj
+from tests.conftest import (
+    cli_in_process,
+    grid_terrain,
+    noise_texture,
+    reference_depth,
+    run_cli,
+    wavy,
+    write_textured_obj,
+)
 from tests.dji_photos import convergence_deg, utm, write_dji_jpeg
 
 LAT0, LON0, ZONE = 48.137, 9.5, 32  # 0.5 deg east of zone 32's meridian: the grid is turned 0.37 deg
@@ -243,7 +251,9 @@ def test_the_command_line_refuses_bad_folders_and_writes_nothing(site, tmp_path)
     far = write_flight(tmp_path / "far", [(n, e, no + 5000.0, a, r, y, p, ro) for n, e, no, a, r, y, p, ro in SHOTS])
     for folder, expected in [(no_gps, "no GPS position"), (empty, "holding none of"), (far, "misses the mesh")]:
         out = tmp_path / f"out_{folder.name}"
-        done = run_cli("render", "--mesh", str(site), "--poses", str(folder), "--out", str(out), "--device", "cpu")
+        done = cli_in_process(
+            "render", "--mesh", str(site), "--poses", str(folder), "--out", str(out), "--device", "cpu"
+        )
         assert done.returncode != 0
         errors = [ln for ln in done.stderr.splitlines() if ln.startswith("synthgen: error:")]
         assert len(errors) == 1 and expected in errors[0], done.stderr
@@ -296,7 +306,7 @@ def test_a_mesh_in_absolute_utm_with_a_prj_takes_the_photos_in_utm(tmp_path):
 def test_a_dry_run_maps_a_photo_folder(site, tmp_path):
     folder = write_flight(tmp_path / "photos")
     png = tmp_path / "map.png"
-    done = run_cli(
+    done = cli_in_process(
         "render",
         "--mesh",
         str(site),

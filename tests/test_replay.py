@@ -148,7 +148,7 @@ def test_dry_run_of_a_bag_prints_the_imu_check(tmp_path):
     t = np.arange(0, 30, 0.02)
     bag = write_ros_bag(tmp_path / "f.bag", "rosbag1", t, imu_times_s=np.arange(0, 30, 0.005))
     png = tmp_path / "plan.png"
-    done = run_cli(*render_args(tmp_path, bag, "--anchor", "0", "0", "30", "--dry-run", "--png", str(png)))
+    done = cli_in_process(*render_args(tmp_path, bag, "--anchor", "0", "0", "30", "--dry-run", "--png", str(png)))
     assert done.returncode == 0, done.stderr
     assert "IMU check against the logged /imu (body FLU" in done.stderr and "warning" not in done.stderr
     assert png.is_file() and not (tmp_path / "out").exists()
@@ -181,7 +181,7 @@ def test_bad_flight_logs_are_one_line_and_write_nothing(tmp_path, case, match):
     else:
         log = write_px4_log(tmp_path / "f.ulg", t)
         extra += ("--camera-mount", "1", "2")
-    done = run_cli(*render_args(tmp_path, log, *extra))
+    done = cli_in_process(*render_args(tmp_path, log, *extra))
     assert done.returncode == 1 and match in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert not (tmp_path / "out").exists(), "nothing written"

@@ -144,7 +144,7 @@ def test_the_dry_run_plans_the_rendered_poses(flights, tmp_path):
 def test_a_dry_run_plans_what_the_render_would_and_renders_nothing(tmp_path):
     png = tmp_path / "dry.png"
     out = tmp_path / "never"
-    done = run_cli(
+    done = cli_in_process(
         "render", "--mesh", str(DEMO_MESH), "--trajectory", "random", "--sequences", str(S), "--frames", str(K),
         "--rate", "10", "--width", str(W), "--height", str(H), "--seed", "5", "--outputs", "rgb,depth,flow",
         "--out", str(out), "--dry-run", "--png", str(png),

@@ -91,6 +91,7 @@ def test_ray_start():
 """
 
 
+@pytest.mark.slow  # an inner pytest run of its own: 12 s
 def test_the_check_fails_tests_that_start_blender_or_ray_unmarked(pytester, monkeypatch):
     # The inner run keeps its own notes: none of this test's mode and log reach it.
     monkeypatch.delenv(slow_guard.MODE_VAR, raising=False)
