@@ -360,8 +360,8 @@ def _draw_sample(fig: Figure, ax_rgb: Any, ax_depth: Any, sample: Sample, rng: n
     lidar = draw_lidar_over(ax_rgb, sample, float(sample.depth.min()), float(sample.depth.max()))
     meta = sample.meta
     ax_rgb.set_title(
-        f"{sample.key}  alt {meta['altitude_m']:.1f} m, off-nadir {meta['off_nadir_deg']:.0f} deg", fontsize=7
-    )
+        f"{sample.key}\nalt {meta['altitude_m']:.1f} m, off-nadir {meta['off_nadir_deg']:.0f} deg", fontsize=7
+    )  # two lines: one is wider than the panel
     radar = f"; radar: {len(disks)} of {len(sample.radar)} returns in view" if sample.radar is not None else ""
     im = ax_depth.imshow(sample.depth, cmap="viridis", interpolation="antialiased")
     fig.colorbar(im, ax=ax_depth, fraction=0.05, pad=0.02).set_label("m", fontsize=7)
@@ -459,11 +459,11 @@ def build(ov: Overview, samples: list[Sample], seed: int = 0) -> tuple[Figure, d
             rows,
             per * SAMPLES_PER_ROW,
             left=0.01,
-            right=0.975,
+            right=0.965,  # the last colour bar's label inside the figure
             bottom=0.01,
             top=1 - top_frac - 0.05 / h_in,
-            wspace=0.2 if per == 2 else 0.5,
-            hspace=0.25,
+            wspace=0.3 if per == 2 else 0.5,  # room for each depth's colour bar before the next sample
+            hspace=0.3,
         )
         for i, sample in enumerate(samples):
             r, c = divmod(i, SAMPLES_PER_ROW)
