@@ -17,7 +17,7 @@ from synthgen.mesh.load import load_mesh
 from synthgen.mesh.raycast import RayCaster
 from synthgen.poses.logs.replay import LogOptions
 from synthgen.poses.planners import PoseFile, mesh_only, plan_file
-from tests.conftest import DEMO_MESH, cli_in_process, reference_depth, run_cli
+from tests.conftest import DEMO_MESH, cli_in_process, reference_depth
 from tests.log_writers import (
     AnalyticFlight,
     TakeOffFlight,
