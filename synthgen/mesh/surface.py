@@ -199,7 +199,8 @@ def ply_surface(path: Path, local_from_file: np.ndarray) -> Surface:
 
 WRAPS = ("repeat", "extend", "mirror")  # a texture's extensions the host renders (Blender's image node's)
 # A glTF sampler's wrapS / wrapT and the extension Blender's importer gives the image node for it
-GLTF_WRAPS = {10497: "repeat", 33071: "extend", 33648: "mirror"}  # REPEAT (the default), CLAMP_TO_EDGE, MIRRORED_REPEAT
+GLTF_REPEAT = 10497  # a sampler's wrapS / wrapT where it names none
+GLTF_WRAPS = {GLTF_REPEAT: "repeat", 33071: "extend", 33648: "mirror"}  # REPEAT, CLAMP_TO_EDGE, MIRRORED_REPEAT
 
 
 def _gltf_wrap(doc: dict, path: Path) -> str:
@@ -212,7 +213,7 @@ def _gltf_wrap(doc: dict, path: Path) -> str:
     for texture in doc.get("textures", []):
         index = texture.get("sampler")
         sampler = samplers[index] if isinstance(index, int) and 0 <= index < len(samplers) else {}
-        s, t = (GLTF_WRAPS.get(sampler.get(k, 10497)) for k in ("wrapS", "wrapT"))
+        s, t = (GLTF_WRAPS.get(sampler.get(k, GLTF_REPEAT)) for k in ("wrapS", "wrapT"))
         if s is None or s != t:
             raise SynthgenError(
                 f"--renderer host renders glTF textures that wrap both axes alike (repeat, clamp or mirror); "
