@@ -6,7 +6,9 @@ four-material OBJ; a vertex-coloured PLY; the demo through a rolling shutter; GL
 Cycles and by the host from the same poses at 320 x 240 with normals. Per case: the share of RGB pixels within 2
 codes (and within 0), the largest difference, the normals' 99th percentile angle, and the depth of each renderer
 against trimesh's exact float64 cast through OpenCV's rays (every 2nd pixel; median and 99.5th percentile, mm; not
-for the rolling shutter, whose rows each have a pose of their own).
+for the rolling shutter, whose rows each have a pose of their own), and Cycles' against the same cast through each
+pixel centre moved 2^-11 px right and up, where Blender's perspective camera casts
+(``benchmarks/cycles_pixel_offset.py``).
 
     python benchmarks/host_equivalence.py [--n 4]
 """
@@ -35,14 +37,17 @@ from tests.test_host_render import (  # noqa: E402
     textured_glb,
 )
 
+CYCLES_PX = (2.0**-11, -(2.0**-11))  # (du, dv) OpenCV pixels: where Cycles' camera casts a pixel's one sample
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=4)
     ap.add_argument("--cases", nargs="*", metavar="WORD", help="only the cases whose name holds one of these words")
     args = ap.parse_args()
-    print("| case | RGB within 2 codes | equal | largest | normals p99 | depth vs exact, host | Cycles |")
-    print("|---|---|---|---|---|---|---|")
+    print("| case | RGB within 2 codes | equal | largest | normals p99 | depth vs exact, host | Cycles ", end="")
+    print("| Cycles vs exact 2^-11 px right and up |")
+    print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for case, (which, flags) in CASES.items():
             if args.cases and not any(word in case for word in args.cases):
@@ -72,7 +77,7 @@ def main() -> None:
                 if result.returncode:
                     raise SystemExit(result.stderr)
                 got[renderer] = sorted(open_dataset(root / renderer).iter_samples(), key=lambda s: s.key)
-            diffs, angles, host_err, cycles_err = [], [], [], []
+            diffs, angles, host_err, cycles_err, shifted_err = [], [], [], [], []
             for c, h in zip(got["cycles"], got["host"]):
                 diffs.append(np.abs(c.rgb.astype(int) - h.rgb.astype(int)).max(axis=-1).ravel())
                 both = (c.depth > 0) & (h.depth > 0)
@@ -86,14 +91,19 @@ def main() -> None:
                 seen = np.isfinite(ref) & both[::2, ::2]
                 host_err.append(np.abs(h.depth[::2, ::2][seen] - ref[seen]))
                 cycles_err.append(np.abs(c.depth[::2, ::2][seen] - ref[seen]))
+                shifted = reference_depth(
+                    mesh, np.asarray(c.meta["K"]), c.T_world_from_cam, *size, turn, dist, step=2, offset_px=CYCLES_PX
+                )
+                seen = np.isfinite(shifted) & both[::2, ::2]
+                shifted_err.append(np.abs(c.depth[::2, ::2][seen] - shifted[seen]))
             d, a = np.concatenate(diffs), np.concatenate(angles)
-            exact = ["(rows of their own)"] * 2
+            exact = ["(rows of their own)"] * 3
             if host_err:
-                he, ce = np.concatenate(host_err) * 1e3, np.concatenate(cycles_err) * 1e3
-                exact = [f"{np.median(e):.4f} / {np.percentile(e, 99.5):.4f} mm" for e in (he, ce)]
+                errs = [np.concatenate(e) * 1e3 for e in (host_err, cycles_err, shifted_err)]
+                exact = [f"{np.median(e):.4f} / {np.percentile(e, 99.5):.4f} mm" for e in errs]
             print(
                 f"| {case} | {100 * (d <= 2).mean():.3f} % | {100 * (d == 0).mean():.2f} % | {d.max()} | "
-                f"{np.percentile(a, 99):.4f} deg | {exact[0]} | {exact[1]} |",
+                f"{np.percentile(a, 99):.4f} deg | {exact[0]} | {exact[1]} | {exact[2]} |",
                 flush=True,
             )
 

@@ -98,10 +98,12 @@ def reference_depth(
     world_from_file: np.ndarray | None = None,
     distortion: dict | None = None,
     step: int = 1,
+    offset_px: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
     """Planar depth through every pixel centre by trimesh's exact float64 caster, from K, the lens
     (OpenCV's undistortion) and the pose only; with ``step``, through every step-th pixel of every
-    step-th row only (the image's ``[::step, ::step]``).
+    step-th row only (the image's ``[::step, ::step]``); with ``offset_px`` (du, dv), through each pixel
+    centre moved by that much.
 
     Independent of synthgen: its own mesh load, its own rays. NaN where a ray misses.
     """
@@ -110,6 +112,7 @@ def reference_depth(
         tm.apply_transform(world_from_file)
     caster = trimesh.ray.ray_triangle.RayMeshIntersector(tm)
     u, v = np.meshgrid(np.arange(0, width, step, dtype=np.float64), np.arange(0, height, step, dtype=np.float64))
+    u, v = u + offset_px[0], v + offset_px[1]
     if distortion is None:
         pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
         d_cam = pix @ np.linalg.inv(K).T  # z = 1: the ray scale is the planar depth
