@@ -22,6 +22,11 @@ pytest_plugins = ["pytester", "tests.slow_check"]  # pytester: tests/test_slow_c
 
 REPO = Path(__file__).resolve().parents[1]
 DEMO_MESH = REPO / "meshes" / "demo_terrain.obj"
+# Ray starts its task workers at niceness 15 (its ``worker_niceness``), and Blender inherits it: beside the other
+# pytest worker's renders a Ray task got a sliver of a core, and one test of two small Ray jobs took 405 s instead
+# of 47 (2 CPU burners beside it: 183 s for one job, 32 s with this). The tests hold Ray's bytes and messages, not
+# its scheduling, so its workers run at everyone's niceness.
+RAY_AT_EVERYONES_NICENESS = {"RAY_worker_niceness": "0"}
 REFERENCE_CHUNK = 4_000  # rays per call of trimesh's exact caster in reference_depth
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from synthgen.job.run import render
-from tests.conftest import REPO
+from tests.conftest import RAY_AT_EVERYONES_NICENESS, REPO
 from tests.test_scale import config, dataset_bytes
 
 pytest.importorskip("ray")
@@ -83,6 +83,7 @@ def ray_env():
     home = Path(tmp) / "home"  # Ray >= 2.59 keeps its token in ~/.ray: a home of the test's own
     home.mkdir()
     env = {**os.environ, "RAY_TMPDIR": tmp, "RAY_USAGE_STATS_ENABLED": "0", "PYTHONPATH": str(REPO), "HOME": str(home)}
+    env.update(RAY_AT_EVERYONES_NICENESS)
     for name in ("RAY_ADDRESS", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):
         env.pop(name, None)
     yield env

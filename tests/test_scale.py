@@ -17,7 +17,7 @@ from synthgen.config import RenderConfig
 from synthgen.dataset.lock import OutputLock
 from synthgen.dataset.reader import open_dataset
 from synthgen.job.run import render
-from tests.conftest import DEMO_MESH, REPO, run_cli
+from tests.conftest import DEMO_MESH, RAY_AT_EVERYONES_NICENESS, REPO, run_cli
 
 pytestmark = pytest.mark.slow  # multi-worker, SLURM-array, Ray and standalone-Blender render jobs
 
@@ -107,8 +107,10 @@ def test_sigkill_during_two_worker_run_then_resume(tmp_path):
     assert dataset_bytes(out) == dataset_bytes(reference)
 
 
-def test_ray_backend_equals_one_process(clean_run, tmp_path):
+def test_ray_backend_equals_one_process(clean_run, tmp_path, monkeypatch):
     pytest.importorskip("ray")
+    for name, value in RAY_AT_EVERYONES_NICENESS.items():
+        monkeypatch.setenv(name, value)
     out = tmp_path / "ray"
     summary = render(config(out), progress=False, workers=2, backend="ray")
     assert summary.rendered_now == 12
