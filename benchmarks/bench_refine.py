@@ -93,7 +93,10 @@ def main() -> None:
         first_s = cpu_s(lambda: estimate(photo, s.rgb, s.depth, intr, T, T, RefineSettings()))
         near = next(iter(open_dataset(root / "refined").iter_samples()))  # a render at the refined pose
         T_near, T_sfm = near.T_world_from_cam, np.asarray(near.meta["T_world_from_cam_sfm"])
-        later_s = cpu_s(lambda: _dense(photo.rgb, near.rgb, near.depth, intr, T_near, T_near, T_sfm, RefineSettings()))
+        blur = estimate(photo, s.rgb, s.depth, intr, T, T, RefineSettings()).blur  # the first round's choice
+        later_s = cpu_s(
+            lambda: _dense(photo.rgb, near.rgb, near.depth, intr, T_near, T_near, T_sfm, RefineSettings(), blur)
+        )
         metas = [m.meta["refinement"] for m in open_dataset(root / "refined").iter_samples()]
         estimates = np.mean([min(r["rounds"], RefineSettings().rounds) for r in metas])
         per_shot = photo_s + first_s + (estimates - 1) * later_s

@@ -16,11 +16,12 @@ from synthgen.dataset.reader import open_dataset
 from tests.conftest import DEMO_MESH, cli_in_process, opencv_rays, run_cli
 from tests.hard_twins import make_hard_twin, pose_error
 
-# Measured on these stand-ins (22 December 2026): 0.1-1.0 cm and 0.007-0.036 deg per shot, medians per lens
-# 0.011-0.021 deg. The angle's floor is the estimate's (0.005-0.017 deg even with the photos' own mesh and
-# texture as the twin), not the twin's coarser mesh alone.
+# Measured on these stand-ins (25 December 2026, with the blur matched): 0.14-0.65 cm and 0.0063-0.0247 deg
+# per shot, medians per lens 0.0065-0.0141 deg. What is left is mostly the twin's own error (its decimated
+# surface is 0.2 cm off the true one in the median): with the photos' own mesh as the twin, 36 shots of
+# benchmarks/refine_trial.py give 0.0057 deg in the median, 0.0206 at worst.
 POSITION_M = 0.02
-ANGLE_DEG = 0.025  # the median over a flight's shots
+ANGLE_DEG = 0.02  # the median over a flight's shots
 MAX_ANGLE_DEG = 0.04  # each shot
 SHIFT_PX = 0.1
 
@@ -147,3 +148,24 @@ def test_a_twin_without_refinement_records_what_it_did_before():
     assert "refine_poses" not in plain and "refine_max" not in plain
     refined = RenderConfig.of(mesh="m.obj", n=0, out="o", poses="p.csv", refine_poses=True).dataset_settings()
     assert refined["refine_poses"] is True and refined["refine_max"] == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("blurred", ["photo", "render"])
+def test_the_direct_alignment_blurs_the_sharper_image_to_the_others(blurred):
+    """A texture and the same texture through a 1.2 px Gaussian (OpenCV's): whichever of photo and render
+    is the sharp one gets the extra blur nearest 1.2 px, and the other none; the same images unblurred
+    get none."""
+    from synthgen.camera.refine import MATCH_BLURS_PX, _matched
+
+    rng = np.random.default_rng(4)
+    sharp = cv2.resize(rng.uniform(0, 255, (60, 80)).astype(np.float32), (320, 240), interpolation=cv2.INTER_CUBIC)
+    soft = cv2.GaussianBlur(sharp, (0, 0), 1.2)
+    sharp, soft = (np.clip(a, 0, 255).astype(np.uint8) for a in (sharp, soft))
+    v, u = np.mgrid[10:230:2, 10:310:2]
+    u, v = u.ravel(), v.ravel()
+    uv = np.column_stack([u, v]).astype(np.float64)
+    photo, render = (soft, sharp) if blurred == "photo" else (sharp, soft)
+    _, _, (extra_photo, extra_render) = _matched(photo, render, u, v, uv)
+    nearest = min(MATCH_BLURS_PX, key=lambda b: abs(b - 1.2))
+    assert (extra_photo, extra_render) == ((0.0, nearest) if blurred == "photo" else (nearest, 0.0))
+    assert _matched(sharp, sharp, u, v, uv)[2] == (0.0, 0.0)

@@ -19,6 +19,11 @@ current pose:
    local mean and spread, so that the camera's gains, response and vignetting drop out; an affine
    brightness between them), by Gauss-Newton with Huber weights and the same prior. Features alone left
    0.02-0.05 deg of noise in the weak direction on the test's stand-ins; the pixels bring it to 0.01-0.02.
+   The sharper of the two images is first blurred to the other's (``_matched``): a render from a coarse
+   texture is blurrier than its photo, a photo through a soft lens blurrier than its render, and the
+   difference left is a structured residual that the weak direction takes up (started at the true pose
+   with the photos' own mesh, a 0.8 px blur of the photos alone moved it by 0.007 deg in the median,
+   0.014 at worst; matched, 0.004 and 0.006).
 
 Rounds repeat, each rendered from the last estimate, until an estimate moves the pose by less than
 CONVERGED_M and CONVERGED_DEG (``rounds`` estimates at most); the last round is kept unless an earlier
@@ -41,6 +46,7 @@ from synthgen.camera.model import Intrinsics, rays_through
 from synthgen.errors import SynthgenError
 from synthgen.rigid import world_pose
 
+Blur = tuple[float, float]  # extra Gaussian blur (px) of the photo and of the render, one of them 0
 REFINE_MAX = (1.0, 2.0)  # --refine-max's default: metres, degrees
 RATIO = 0.8  # Lowe's ratio test
 SIGMA_PX = 0.5  # a matched feature's expected error between photo and render
@@ -51,7 +57,10 @@ EDGE_PX = 4  # features this close to where depth ends are left out (the mesh's 
 CONVERGED_M, CONVERGED_DEG = 0.002, 0.005  # an estimate that moves the pose less: the rounds are done
 # The direct alignment after the features: grey levels smoothed and normalised, every DENSE_STRIDE-th
 # textured pixel with one surface around it, Gauss-Newton from the features' pose.
-DENSE_SIGMA_PX, DENSE_WINDOW_PX, DENSE_STRIDE, DENSE_MARGIN_PX = 2.0, 15, 2, 8
+DENSE_SIGMA_PX, DENSE_WINDOW_PX, DENSE_STRIDE, DENSE_MARGIN_PX = 1.0, 15, 1, 8
+# The extra blurs (Gaussian sigma, px) tried on the sharper image, photo or render, to match the other's,
+# judged on every MATCH_EVERY-th of the alignment's pixels.
+MATCH_BLURS_PX, MATCH_EVERY = (0.5, 0.8, 1.2, 1.8, 2.6), 4
 DENSE_MIN_TEXTURE, DENSE_MIN_PIXELS, DENSE_ITERATIONS, DENSE_STEP = 0.5, 500, 20, 1e-6
 REMAP_ROW = 1024
 DENSE_DONE = 1e-5  # a Gauss-Newton step that lowers the cost by less than this share of it: converged
@@ -95,6 +104,7 @@ class Estimate:
     matches: int
     inliers: int
     reason: str | None = None
+    blur: Blur | None = None  # the direct alignment's matched blur (``_matched``), kept for later rounds
 
 
 def shift_px(a: Alignment) -> float:
@@ -160,10 +170,11 @@ def _regularised(
     return T
 
 
-def _normalised(grey: np.ndarray) -> np.ndarray:
-    """A grey image smoothed by DENSE_SIGMA_PX, less its local mean, over its local standard deviation
-    (DENSE_WINDOW_PX): what photo and render share whatever the camera's gains, response and vignetting."""
-    g = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), DENSE_SIGMA_PX)
+def _normalised(grey: np.ndarray, extra_px: float = 0.0) -> np.ndarray:
+    """A grey image smoothed by DENSE_SIGMA_PX (and ``extra_px`` more: the Gaussians' sigmas add in
+    quadrature), less its local mean, over its local standard deviation (DENSE_WINDOW_PX): what photo and
+    render share whatever the camera's gains, response and vignetting."""
+    g = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), math.hypot(DENSE_SIGMA_PX, extra_px))
     m = cv2.blur(g, (DENSE_WINDOW_PX, DENSE_WINDOW_PX))
     var = cv2.blur(g * g, (DENSE_WINDOW_PX, DENSE_WINDOW_PX)) - m * m
     return (g - m) / np.sqrt(np.maximum(var, 4.0))
@@ -180,6 +191,41 @@ def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return cv2.remap(img, mx, my, cv2.INTER_LINEAR).ravel()[:n].astype(np.float64)
 
 
+def _affine_misfit(grey: np.ndarray, ref: np.ndarray) -> float:
+    """The median absolute difference of ``grey`` from ``ref`` under their best affine brightness."""
+    a, b = np.linalg.lstsq(np.column_stack([ref, np.ones(len(ref))]), grey, rcond=None)[0]
+    return float(np.median(np.abs(grey - (a * ref + b))))
+
+
+def _matched(
+    grey_photo: np.ndarray,
+    grey_render: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    uv: np.ndarray,
+    blur: Blur | None = None,
+) -> tuple[np.ndarray, np.ndarray, Blur]:
+    """(the photo normalised, the render's normalised grey levels at its pixels ``u``, ``v``) with the
+    sharper of the two blurred by the one of MATCH_BLURS_PX (or none) that brings them closest where the
+    pixels land on the photo (``uv``, the starting pose's): the least median absolute difference under an
+    affine brightness, on every MATCH_EVERY-th pixel; or ``blur`` as given (a shot's first round chooses,
+    its later rounds, against the same photo and texture, keep the choice); and the blur."""
+    if blur is not None:
+        return _normalised(grey_photo, blur[0]), _normalised(grey_render, blur[1])[v, u].astype(np.float64), blur
+    photos = {0.0: _normalised(grey_photo)}
+    best = (math.inf, 0.0, 0.0)  # misfit, the photo's extra blur, the render's
+    us, vs, uvs = u[::MATCH_EVERY], v[::MATCH_EVERY], uv[::MATCH_EVERY]
+    for extra_p, extra_r in [(0.0, 0.0)] + [(0.0, b) for b in MATCH_BLURS_PX] + [(b, 0.0) for b in MATCH_BLURS_PX]:
+        if extra_p not in photos:
+            photos[extra_p] = _normalised(grey_photo, extra_p)
+        ref = _normalised(grey_render, extra_r)[vs, us].astype(np.float64)
+        misfit = _affine_misfit(_bilinear(photos[extra_p], uvs), ref)
+        if misfit < best[0]:
+            best = (misfit, extra_p, extra_r)
+    _, extra_p, extra_r = best
+    return photos[extra_p], _normalised(grey_render, extra_r)[v, u].astype(np.float64), (extra_p, extra_r)
+
+
 def _dense(
     photo: np.ndarray,
     render: np.ndarray,
@@ -189,12 +235,14 @@ def _dense(
     T_start: np.ndarray,
     T_sfm: np.ndarray,
     s: RefineSettings,
-) -> np.ndarray:
-    """Direct alignment from ``T_start``: the pose that carries the render's textured pixels (their points
-    from the render's depth at ``T_render``) onto the photo's, normalised grey levels (an affine brightness
-    between them), by Gauss-Newton with Huber weights and the same prior as the features'."""
-    Np, Nr = _normalised(_grey(photo)), _normalised(_grey(render))
-    gx, gy = cv2.Sobel(Np, cv2.CV_32F, 1, 0, ksize=3) / 8, cv2.Sobel(Np, cv2.CV_32F, 0, 1, ksize=3) / 8
+    blur: Blur | None = None,
+) -> tuple[np.ndarray, Blur | None]:
+    """(pose, matched blur): the direct alignment from ``T_start``, the pose that carries the render's textured
+    pixels (their points from the render's depth at ``T_render``) onto the photo's, normalised grey levels
+    (the sharper blurred to the other's, ``blur`` or as ``_matched`` finds; an affine brightness between
+    them), by Gauss-Newton with Huber weights and the same prior as the features'."""
+    grey_p, grey_r = _grey(photo), _grey(render)
+    Nr = _normalised(grey_r)
     h, w = depth.shape
     m = DENSE_MARGIN_PX
     v, u = np.mgrid[m : h - m : DENSE_STRIDE, m : w - m : DENSE_STRIDE]
@@ -204,9 +252,8 @@ def _dense(
     keep = (depth[v, u] > 0) & (texture[v, u] > DENSE_MIN_TEXTURE) & one_surface[v, u]
     u, v = u[keep], v[keep]
     if len(u) < DENSE_MIN_PIXELS:
-        return T_start
+        return T_start, blur
     X = (rays_through(intr, u, v) * depth[v, u][:, None]) @ T_render[:3, :3].T + T_render[:3, 3]
-    ref = Nr[v, u].astype(np.float64)
     R_sfm, c_sfm = T_sfm[:3, :3], T_sfm[:3, 3]
     prior = np.array([1 / math.radians(s.prior_deg) ** 2] * 3 + [1 / s.prior_m**2] * 3)
 
@@ -217,8 +264,10 @@ def _dense(
     uv = project(x)
     inside = (uv[:, 0] > 3) & (uv[:, 1] > 3) & (uv[:, 0] < w - 4) & (uv[:, 1] < h - 4)  # the pixels, fixed
     if inside.sum() < DENSE_MIN_PIXELS:
-        return T_start
-    X, ref = X[inside], ref[inside]
+        return T_start, blur
+    X, u, v = X[inside], u[inside], v[inside]
+    Np, ref, blur = _matched(grey_p, grey_r, u, v, uv[inside], blur)
+    gx, gy = cv2.Sobel(Np, cv2.CV_32F, 1, 0, ksize=3) / 8, cv2.Sobel(Np, cv2.CV_32F, 0, 1, ksize=3) / 8
     design = np.column_stack([ref, np.ones(len(ref))])
 
     def residuals(uv: np.ndarray) -> np.ndarray:
@@ -261,7 +310,7 @@ def _dense(
             break
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R_sfm @ _rotation(x[:3]), c_sfm + x[3:]
-    return T
+    return T, blur
 
 
 @dataclass(frozen=True)
@@ -333,7 +382,8 @@ def estimate(
     T_start = T_local_from_cam @ np.linalg.inv(T_photo_from_render)
     X_local = X_cam[idx] @ T_local_from_cam[:3, :3].T + T_local_from_cam[:3, 3]
     T = _regularised(X_local, rays[idx], T_start, T_sfm, f_px, s)
-    return Estimate(_dense(photo.rgb, render, depth, intr, T_local_from_cam, T, T_sfm, s), len(uv_p), n_in)
+    T_dense, blur = _dense(photo.rgb, render, depth, intr, T_local_from_cam, T, T_sfm, s)
+    return Estimate(T_dense, len(uv_p), n_in, blur=blur)
 
 
 @dataclass(frozen=True)
@@ -358,6 +408,7 @@ class Refinement:
     flag: str | None = None
     final: bool = False  # the render now due is the kept one
     kept: int = 0  # which round's pose is kept
+    blur: Blur | None = None  # the direct alignment's matched blur, chosen in the first round
 
     def best(self) -> int:
         return min(range(len(self.rounds)), key=lambda i: (self.rounds[i].shift, i))
@@ -405,11 +456,13 @@ def next_pose(
     if not done and len(rounds) == 1:  # the first: features, PnP, then the direct alignment
         est = estimate(photo, render, depth, intr, this.T_local_from_cam, state.T_sfm, s)
     elif not done:  # the render now lies within a fraction of a pixel of the photo: the direct alignment alone
-        T = _dense(photo.rgb, render, depth, intr, this.T_local_from_cam, this.T_local_from_cam, state.T_sfm, s)
-        est = Estimate(T, 0, rounds[0].inliers)
+        T, blur = _dense(
+            photo.rgb, render, depth, intr, this.T_local_from_cam, this.T_local_from_cam, state.T_sfm, s, state.blur
+        )
+        est = Estimate(T, 0, rounds[0].inliers, blur=blur)
     if est is not None:
         rounds = (*rounds[:-1], Round(this.T_local_from_cam, this.alignment, est.inliers))
-    state = Refinement(state.T_sfm, rounds)
+    state = Refinement(state.T_sfm, rounds, blur=est.blur if est is not None and est.blur else state.blur)
     best = state.best()
     last = len(rounds) - 1
     kept = last if this.shift <= rounds[best].shift + s.target_px else best
@@ -430,5 +483,5 @@ def next_pose(
 def _keep(state: Refinement, kept: int, flag: str | None) -> tuple[Refinement, np.ndarray | None]:
     """Stop: keep round ``kept`` (this render when it is the last; else render its pose once more)."""
     last = len(state.rounds) - 1
-    done = Refinement(state.T_sfm, state.rounds, flag, final=kept != last, kept=kept)
+    done = Refinement(state.T_sfm, state.rounds, flag, final=kept != last, kept=kept, blur=state.blur)
     return done, None if kept == last else state.rounds[kept].T_local_from_cam
