@@ -16,8 +16,8 @@ from synthgen.dataset.reader import open_dataset
 from tests.conftest import DEMO_MESH, cli_in_process, opencv_rays, run_cli
 from tests.hard_twins import make_hard_twin, pose_error
 
-# Measured on these stand-ins (25 December 2026, with the blur matched): 0.14-0.65 cm and 0.0063-0.0247 deg
-# per shot, medians per lens 0.0065-0.0141 deg. What is left is mostly the twin's own error (its decimated
+# Measured on these stand-ins (25 December 2026, with the blur matched): 0.17-0.55 cm and 0.0065-0.0211 deg
+# per shot, medians per lens 0.0069-0.0134 deg. What is left is mostly the twin's own error (its decimated
 # surface is 0.2 cm off the true one in the median): with the photos' own mesh as the twin, 36 shots of
 # benchmarks/refine_trial.py give 0.0057 deg in the median, 0.0206 at worst.
 POSITION_M = 0.02

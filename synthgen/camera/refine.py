@@ -210,20 +210,23 @@ def _matched(
     pixels land on the photo (``uv``, the starting pose's): the least median absolute difference under an
     affine brightness, on every MATCH_EVERY-th pixel; or ``blur`` as given (a shot's first round chooses,
     its later rounds, against the same photo and texture, keep the choice); and the blur."""
-    if blur is not None:
-        return _normalised(grey_photo, blur[0]), _normalised(grey_render, blur[1])[v, u].astype(np.float64), blur
-    photos = {0.0: _normalised(grey_photo)}
-    best = (math.inf, 0.0, 0.0)  # misfit, the photo's extra blur, the render's
-    us, vs, uvs = u[::MATCH_EVERY], v[::MATCH_EVERY], uv[::MATCH_EVERY]
-    for extra_p, extra_r in [(0.0, 0.0)] + [(0.0, b) for b in MATCH_BLURS_PX] + [(b, 0.0) for b in MATCH_BLURS_PX]:
-        if extra_p not in photos:
-            photos[extra_p] = _normalised(grey_photo, extra_p)
-        ref = _normalised(grey_render, extra_r)[vs, us].astype(np.float64)
-        misfit = _affine_misfit(_bilinear(photos[extra_p], uvs), ref)
-        if misfit < best[0]:
-            best = (misfit, extra_p, extra_r)
-    _, extra_p, extra_r = best
-    return photos[extra_p], _normalised(grey_render, extra_r)[v, u].astype(np.float64), (extra_p, extra_r)
+    images: dict[tuple[int, float], np.ndarray] = {}  # (0 photo, 1 render; extra blur): normalised once
+
+    def normalised(which: int, extra_px: float) -> np.ndarray:
+        if (which, extra_px) not in images:
+            images[which, extra_px] = _normalised((grey_photo, grey_render)[which], extra_px)
+        return images[which, extra_px]
+
+    if blur is None:
+        best = (math.inf, (0.0, 0.0))  # misfit, (the photo's extra blur, the render's)
+        us, vs, uvs = u[::MATCH_EVERY], v[::MATCH_EVERY], uv[::MATCH_EVERY]
+        for pair in [(0.0, 0.0)] + [(0.0, b) for b in MATCH_BLURS_PX] + [(b, 0.0) for b in MATCH_BLURS_PX]:
+            ref = normalised(1, pair[1])[vs, us].astype(np.float64)
+            misfit = _affine_misfit(_bilinear(normalised(0, pair[0]), uvs), ref)
+            if misfit < best[0]:
+                best = (misfit, pair)
+        blur = best[1]
+    return normalised(0, blur[0]), normalised(1, blur[1])[v, u].astype(np.float64), blur
 
 
 def _dense(
@@ -462,7 +465,7 @@ def next_pose(
         est = Estimate(T, 0, rounds[0].inliers, blur=blur)
     if est is not None:
         rounds = (*rounds[:-1], Round(this.T_local_from_cam, this.alignment, est.inliers))
-    state = Refinement(state.T_sfm, rounds, blur=est.blur if est is not None and est.blur else state.blur)
+    state = Refinement(state.T_sfm, rounds, blur=est.blur if est is not None and est.blur is not None else state.blur)
     best = state.best()
     last = len(rounds) - 1
     kept = last if this.shift <= rounds[best].shift + s.target_px else best
